@@ -1,0 +1,1 @@
+"""The plugins of fakefur_mi, one per file."""

@@ -1,0 +1,335 @@
+"""
+.. _bsdf-fakefur:
+
+Fake fur (:monosp:`fakefur`)
+----------------------------
+
+.. pluginparameters::
+
+ * - hair_color
+   - |spectrum| or |texture|
+   - C_h, colour of the hair. (Default: sRGB (209, 146, 117), decoded to linear)
+   - |exposed|, |differentiable|
+ * - skin_color
+   - |spectrum| or |texture|
+   - C_s, colour of the skin. (Default: sRGB (255, 182, 193), decoded to linear)
+   - |exposed|, |differentiable|
+ * - specular_color
+   - |spectrum| or |texture|
+   - C_p, colour of the hair highlight. (Default: 1.0)
+   - |exposed|, |differentiable|
+ * - kd, ks
+   - |float| or |texture|
+   - K_d, K_s: hair diffuse and specular coefficients. (Default: 0.5, 0.5)
+   - |exposed|, |differentiable|
+ * - exponent
+   - |float| or |texture|
+   - p >= 0, the hair specular exponent. (Default: 20)
+   - |exposed|, |differentiable|
+ * - kd_skin
+   - |float| or |texture|
+   - K_skin, skin diffuse coefficient. (Default: 1.0)
+   - |exposed|, |differentiable|
+ * - density
+   - |float| or |texture|
+   - D >= 0, hairs per unit skin area. (Default: 1.0)
+   - |exposed|, |differentiable|
+ * - hair_area
+   - |float| or |texture|
+   - A_h >= 0, side-on silhouette area of one hair. (Default: 0.15)
+   - |exposed|, |differentiable|
+ * - length, radius_base, radius_tip
+   - |float| or |texture|
+   - l, r_b, r_t >= 0: instead of hair_area, A_h = l (r_b + r_t). All three together.
+   - |exposed|, |differentiable|
+ * - hair_count
+   - |int| or |float|
+   - n_i, hairs in the region: 0 (the n -> infinity limit) or >= 1. (Default: 100)
+   - |exposed|
+ * - tangent
+   - |vector|, |rgb| or |texture|
+   - T, mean hair direction, normalised before use; three raw components (a
+     ``mesh_attribute`` texture for a per-vertex direction). (Default: (1, 1, 3))
+   - |exposed|, |differentiable|
+ * - tangent_space
+   - |string|
+   - ``local``: T in the shading frame (x along dp/du, z the normal);
+     ``world``: T in world space. (Default: ``local``)
+ * - shadow
+   - |float| or |texture|
+   - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
+   - |exposed|, |differentiable|
+ * - reflect, transmit
+   - |float| or |texture|
+   - rho_r, rho_t: back- and forward-scattering weights of a hair. (Default: 1.0, 1.0)
+   - |exposed|, |differentiable|
+ * - surface_attenuation
+   - |float| or |texture|
+   - d in [0, 1], how much hair darkens where the skin turns from the light. (Default: 1.0)
+   - |exposed|, |differentiable|
+ * - surface_cos_min, surface_cos_max
+   - |float| or |texture|
+   - w_min <= w_max, the N.L range over which that darkening fades in. (Default: 0.0, 0.25)
+   - |exposed|, |differentiable|
+
+Goldman's *Fake Fur Rendering* (SIGGRAPH 97): the expected look of a sparse coat
+of hairs over a Lambertian skin, from the statistics of one reference hair. The
+fur hides a fraction alpha(E) of the skin seen from the viewer and alpha(L) of
+the skin seen from the light; the hair itself is shaded with Kajiya-Kay diffuse
+and highlight terms, weighted for back- versus forward-scattering and darkened
+by hair-on-hair shadows. The formulas are those of MODEL.md, in
+:py:mod:`fakefur_mi.model`. The BSDF is one-sided and, as in Goldman, not
+reciprocal; it has a diffuse component (skin and hair diffuse, index 0) and a
+glossy one (the hair highlight, index 1), and importance-samples a mixture of a
+cosine lobe and the highlight cone.
+
+.. tabs::
+
+    .. code-tab:: xml
+        :name: fakefur
+
+        <bsdf type="fakefur">
+            <rgb name="hair_color" value="0.638, 0.287, 0.178"/>
+            <float name="density" value="1.0"/>
+            <float name="hair_area" value="0.15"/>
+            <integer name="hair_count" value="100"/>
+            <vector name="tangent" value="1, 1, 3"/>
+        </bsdf>
+
+    .. code-tab:: python
+
+        'type': 'fakefur',
+        'hair_color': {'type': 'rgb', 'value': [0.638, 0.287, 0.178]},
+        'density': 1.0,
+        'hair_area': 0.15,
+        'hair_count': 100,
+        'tangent': [1, 1, 3]
+"""
+
+import drjit as dr
+
+from .. import model
+from ..llvm import check_llvm
+from ..params import (COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT, FLOAT_PARAMS,
+                      GEOMETRY_PARAMS, FakeFurError, check_hair_count, check_range,
+                      check_surface_cos, check_tangent_space, srgb8_to_linear)
+
+
+def texture_range(mi, tex):
+    """(min, max) of a float texture's stored values, or None where none are stored.
+
+    Reads the 'value' / 'data' parameters that uniform, bitmap and checkerboard
+    textures expose; cheap (one pass over a bitmap's data), exact for those.
+    """
+    import numpy as np
+    lo, hi = None, None
+    params = mi.traverse(tex)
+    for key in params.keys():
+        if key.split('.')[-1] not in ('value', 'data'):
+            continue
+        arr = np.asarray(params[key], dtype=np.float64).ravel()
+        if arr.size == 0:
+            continue
+        a, b = float(arr.min()), float(arr.max())
+        lo = a if lo is None else min(lo, a)
+        hi = b if hi is None else max(hi, b)
+    return None if lo is None else (lo, hi)
+
+
+def make_fakefur_class(mi):
+    """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
+
+    class FakeFur(mi.BSDF):
+        FLAGS_DIFFUSE = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+        FLAGS_GLOSSY = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            check_llvm(mi.variant())
+
+            self.m_textures = {}
+            for name, default in COLOR_PARAMS.items():
+                if name in props:
+                    tex = props.get_texture(name)
+                elif isinstance(default, tuple):  # an sRGB 8-bit default
+                    tex = mi.load_dict({'type': 'srgb', 'color': srgb8_to_linear(*default)})
+                else:
+                    tex = props.get_texture(name, default)
+                self.m_textures[name] = tex
+
+            geometry = [n for n in GEOMETRY_PARAMS if n in props]
+            if geometry and 'hair_area' in props:
+                raise FakeFurError('fakefur: give either "hair_area" or "length", '
+                                   '"radius_base" and "radius_tip", not both')
+            if geometry and len(geometry) != len(GEOMETRY_PARAMS):
+                missing = [n for n in GEOMETRY_PARAMS if n not in geometry]
+                raise FakeFurError('fakefur: "length", "radius_base" and "radius_tip" '
+                                   'go together; missing ' +
+                                   ', '.join(f'"{n}"' for n in missing))
+            self.m_use_geometry = bool(geometry)
+
+            for name, (default, lo, hi) in FLOAT_PARAMS.items():
+                if name in GEOMETRY_PARAMS and not self.m_use_geometry:
+                    continue
+                if name == 'hair_area' and self.m_use_geometry:
+                    continue
+                given = name in props
+                tex = props.get_texture(name) if given else props.get_texture(name, default)
+                self.m_textures[name] = tex
+                if given:
+                    rng = texture_range(mi, tex)
+                    if rng is not None:
+                        kind = 'value' if tex.class_name() == 'UniformSpectrum' else \
+                            'texture value'
+                        check_range(name, lo, hi, rng[0], rng[1], kind)
+            cos_lo = texture_range(mi, self.m_textures['surface_cos_min'])
+            cos_hi = texture_range(mi, self.m_textures['surface_cos_max'])
+            if cos_lo is not None and cos_hi is not None:
+                check_surface_cos(cos_lo[1], cos_hi[0])
+
+            n = props.get('hair_count', DEFAULT_HAIR_COUNT)
+            check_hair_count(float(n))
+            self.m_hair_count = dr.opaque(mi.Float, float(n))
+
+            self.m_tangent_space = props.get('tangent_space', 'local')
+            check_tangent_space(self.m_tangent_space)
+            self.m_tangent_tex = None
+            self.m_tangent = None
+            t = props.get('tangent', DEFAULT_TANGENT)
+            if isinstance(t, mi.Texture):
+                self.m_tangent_tex = t
+            else:
+                try:
+                    comps = [float(c) for c in t]
+                except TypeError:
+                    comps = []
+                if len(comps) != 3:
+                    raise FakeFurError('fakefur: "tangent" must be a 3-vector (<vector>, '
+                                       f'<rgb>) or a texture, got {t!r}')
+                self.m_tangent = dr.opaque(mi.Vector3f, comps)
+
+            self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
+            self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+
+        # -- parameters ----------------------------------------------------
+
+        def traverse(self, callback):
+            for name, tex in self.m_textures.items():
+                callback.put(name, tex, mi.ParamFlags.Differentiable)
+            callback.put('tangent', self.m_tangent_tex if self.m_tangent_tex is not None
+                         else self.m_tangent, mi.ParamFlags.Differentiable)
+            callback.put('hair_count', self.m_hair_count, mi.ParamFlags.NonDifferentiable)
+
+        def parameters_changed(self, keys=[]):
+            if 'hair_count' in keys or not keys:
+                check_hair_count(float(dr.slice(self.m_hair_count)))
+                dr.make_opaque(self.m_hair_count)
+            if self.m_tangent is not None and ('tangent' in keys or not keys):
+                dr.make_opaque(self.m_tangent)
+
+        def _params(self, si, active):
+            """The textures' values at si (a namespace that model.eval_lobes reads)."""
+            tx = self.m_textures
+            p = model.FurParams()
+            p.hair_color = tx['hair_color'].eval(si, active)
+            p.skin_color = tx['skin_color'].eval(si, active)
+            p.specular_color = tx['specular_color'].eval(si, active)
+            for name in ('kd', 'ks', 'exponent', 'kd_skin', 'density', 'shadow',
+                         'reflect', 'transmit', 'surface_attenuation',
+                         'surface_cos_min', 'surface_cos_max'):
+                setattr(p, name, tx[name].eval_1(si, active))
+            if self.m_use_geometry:
+                p.hair_area = model.hair_area(tx['length'].eval_1(si, active),
+                                              tx['radius_base'].eval_1(si, active),
+                                              tx['radius_tip'].eval_1(si, active))
+            else:
+                p.hair_area = tx['hair_area'].eval_1(si, active)
+            p.hair_count = self.m_hair_count
+            t = self.m_tangent if self.m_tangent_tex is None else \
+                mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
+            if self.m_tangent_space == 'world':
+                t = si.to_local(t)
+            p.tangent = model.reference_tangent(t)
+            return p
+
+        def _enabled(self, ctx):
+            return (ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0),
+                    ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1))
+
+        def _value(self, ctx, si, p, wo, enabled, active):
+            e, l = si.wi, wo
+            if ctx.mode == mi.TransportMode.Importance:
+                e, l = l, e  # E is always the camera side (not reciprocal)
+            diffuse, glossy = model.eval_lobes(e, l, p)
+            value = dr.zeros(mi.UnpolarizedSpectrum)
+            if enabled[0]:
+                value += diffuse
+            if enabled[1]:
+                value += glossy
+            front = active & (si.wi.z > 0) & (wo.z > 0)
+            return dr.select(front, value, 0.0)
+
+        def _pdf(self, si, p, wo, enabled, active):
+            pdf = model.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
+            return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
+
+        def _spec_prob(self, si, p, enabled):
+            if not enabled[1]:
+                return mi.Float(0.0)
+            if not enabled[0]:
+                return mi.Float(1.0)
+            return model.specular_probability(si.wi, p)
+
+        # -- BSDF interface --------------------------------------------------
+
+        def eval(self, ctx, si, wo, active=True):
+            enabled = self._enabled(ctx)
+            if not (enabled[0] or enabled[1]):
+                return dr.zeros(mi.UnpolarizedSpectrum)
+            p = self._params(si, active)
+            return self._value(ctx, si, p, wo, enabled, active)
+
+        def pdf(self, ctx, si, wo, active=True):
+            enabled = self._enabled(ctx)
+            if not (enabled[0] or enabled[1]):
+                return mi.Float(0.0)
+            p = self._params(si, active)
+            return self._pdf(si, p, wo, enabled, active)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            enabled = self._enabled(ctx)
+            if not (enabled[0] or enabled[1]):
+                return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
+            p = self._params(si, active)
+            return (self._value(ctx, si, p, wo, enabled, active),
+                    self._pdf(si, p, wo, enabled, active))
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            bs = dr.zeros(mi.BSDFSample3f)
+            enabled = self._enabled(ctx)
+            if not (enabled[0] or enabled[1]):
+                return bs, dr.zeros(mi.UnpolarizedSpectrum)
+            p = self._params(si, active)
+            p_spec = self._spec_prob(si, p, enabled)
+            wo, glossy, valid = model.sample_mixture(si.wi, p, p_spec, sample1, sample2)
+            active &= valid & (si.wi.z > 0) & (wo.z > 0)
+            value = self._value(ctx, si, p, wo, enabled, active)
+            pdf = self._pdf(si, p, wo, enabled, active)
+            active &= pdf > 0
+            bs.wo = wo
+            bs.pdf = dr.select(active, pdf, 0.0)
+            bs.eta = 1.0
+            bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
+            bs.sampled_type = dr.select(glossy, mi.UInt32(+self.FLAGS_GLOSSY),
+                                        mi.UInt32(+self.FLAGS_DIFFUSE))
+            weight = value / dr.select(active, pdf, 1.0)
+            return bs, dr.select(active, weight, 0.0)
+
+        def to_string(self):
+            lines = [f'  {k} = {v}' for k, v in self.m_textures.items()]
+            tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
+            lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
+                      f'  hair_count = {self.m_hair_count}']
+            return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
+
+    return FakeFur

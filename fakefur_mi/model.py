@@ -1,0 +1,300 @@
+"""Goldman's fake fur model (MODEL.md) as plain functions on Dr.Jit arrays.
+
+Every function here takes and returns Dr.Jit values of any backend (scalar,
+LLVM, CUDA, with or without AD) and uses no Mitsuba state, so the ``fakefur``
+BSDF, the strand shading and the tests' numpy twin can be read against it line
+by line. Vectors are in the local shading frame, ``N = (0, 0, 1)``; ``E`` points
+to the viewer and ``L`` to the light.
+
+The formulas are written so that they stay finite in float32 on the hard cases
+(grazing angles, ``T`` parallel to ``E``, ``L`` or ``N``, huge densities and
+exponents): sines come from cross products, ``1 - (1 - y)^n`` goes through
+``log1p`` / ``expm1``, and ``B(p)`` through ``lgamma`` or its asymptotic series.
+Inputs to ``log``, ``sqrt`` and divisions are clamped *before* the operation,
+so that the branch ``dr.select`` discards cannot leak NaN into gradients.
+"""
+
+import math
+
+import drjit as dr
+
+INV_PI = 1.0 / math.pi
+TWO_OVER_PI2 = 2.0 / (math.pi * math.pi)
+SQRT_PI = math.sqrt(math.pi)
+
+# Below this |cross| or z, a quantity is treated as zero (float32 safe).
+EPS = 1e-7
+# Smallest positive divisor used for V.z; keeps D A_h |V x T| / V.z finite.
+TINY = 1e-20
+# Where log1p / expm1 switch from their Taylor series to log / exp.
+SERIES_CUT = 1e-2
+# B(p) switches from lgamma to its asymptotic series at this exponent.
+BETA_SERIES_P = 16.0
+
+
+# -- numerics ----------------------------------------------------------------
+
+def log1p(y):
+    """log(1 + y) for y > -1, accurate for small |y| (5-term series there)."""
+    small = dr.abs(y) < SERIES_CUT
+    ys = dr.select(small, y, 0.0)
+    series = ys * (1.0 - ys * (0.5 - ys * (1.0 / 3.0 - ys * (0.25 - ys * 0.2))))
+    yl = dr.select(small, 1.0, y)
+    return dr.select(small, series, dr.log(dr.maximum(1.0 + yl, TINY)))
+
+
+def expm1(z):
+    """exp(z) - 1 for z <= 0 (any finite z), accurate for small |z|."""
+    small = dr.abs(z) < SERIES_CUT
+    zs = dr.select(small, z, 0.0)
+    series = zs * (1.0 + zs * (0.5 + zs * (1.0 / 6.0 + zs * (1.0 / 24.0 + zs / 120.0))))
+    zl = dr.select(small, 0.0, dr.minimum(z, 80.0))
+    return dr.select(small, series, dr.exp(zl) - 1.0)
+
+
+def smoothstep(a, b, x):
+    """Hermite step from 0 at x = a to 1 at x = b; a hard step at a where b <= a."""
+    wide = b > a
+    t = dr.clip((x - a) / dr.select(wide, b - a, 1.0), 0.0, 1.0)
+    return dr.select(wide, t * t * (3.0 - 2.0 * t), dr.select(x >= a, 1.0, 0.0))
+
+
+def cos_power_integral(p):
+    """B(p) = integral of cos^p over [-pi/2, pi/2] = sqrt(pi) G((p+1)/2) / G(p/2+1).
+
+    lgamma below ``BETA_SERIES_P``; above it the float32 difference of two large
+    lgammas loses digits, so use the series of G(z+1/2)/G(z+1), z = p/2.
+    """
+    low = p < BETA_SERIES_P
+    pl = dr.select(low, dr.maximum(p, 0.0), 0.0)
+    b_low = SQRT_PI * dr.exp(dr.lgamma(0.5 * pl + 0.5) - dr.lgamma(0.5 * pl + 1.0))
+    z = dr.select(low, BETA_SERIES_P, p) * 0.5
+    iz = 1.0 / z
+    series = 1.0 + iz * (-1.0 / 8.0 + iz * (1.0 / 128.0 + iz * (5.0 / 1024.0
+             + iz * (-21.0 / 32768.0))))
+    b_high = SQRT_PI * dr.rsqrt(z) * series
+    return dr.select(low, b_low, b_high)
+
+
+# -- the reference hair (step 1) ---------------------------------------------
+
+def hair_area(length, radius_base, radius_tip):
+    """A_h = l (r_b + r_t): the side-on silhouette of a tapered hair of radii r."""
+    return length * (radius_base + radius_tip)
+
+
+def reference_tangent(t):
+    """T = normalize(t), or N = (0, 0, 1) where |t| ~ 0."""
+    n2 = dr.squared_norm(t)
+    ok = n2 > EPS * EPS
+    tn = t * dr.rsqrt(dr.select(ok, n2, 1.0))
+    vec = type(t)
+    return dr.select(ok, tn, vec(0.0, 0.0, 1.0))
+
+
+# -- opacity -----------------------------------------------------------------
+
+def coverage(v, t, density, area):
+    """x(V) = D A_h g(V), g(V) = |V x T| / V.z (finite: V.z clamped at TINY)."""
+    return density * area * dr.norm(dr.cross(v, t)) / dr.maximum(v.z, TINY)
+
+
+def opacity(x, hair_count):
+    """alpha = 1 - (1 - x/n)^n (n >= 1, base clamped to [0, 1]); 1 - e^-x (n = 0)."""
+    finite = hair_count >= 1.0
+    n = dr.select(finite, hair_count, 1.0)
+    y = dr.minimum(x / n, 1.0 - 6e-8)
+    z = dr.select(finite, n * log1p(-y), -x)
+    return -expm1(z)
+
+
+def opacity_from(v, t, density, area, hair_count):
+    """alpha(V) of MODEL.md; 1 for V.z <= 0 (the grazing limit) unless x = 0."""
+    return opacity(coverage(v, t, density, area), hair_count)
+
+
+# -- reflectance of the reference hair (step 2b) -----------------------------
+
+class HairGeometry:
+    """The angles between T, L and E that the reflectance needs.
+
+    c_tl = T.L, c_te = T.E, s_tl = |T x L|, s_te = |T x E|,
+    kappa = cos of the angle between T x L and T x E (0 where undefined),
+    cone = cos of the angle from E to the mirror cone of L.
+    """
+
+    def __init__(self, t, l, e):
+        txl = dr.cross(t, l)
+        txe = dr.cross(t, e)
+        self.c_tl = dr.dot(t, l)
+        self.c_te = dr.dot(t, e)
+        self.s_tl = dr.norm(txl)
+        self.s_te = dr.norm(txe)
+        ss = self.s_tl * self.s_te
+        ok = ss > EPS * EPS
+        self.kappa = dr.select(ok, dr.clip(dr.dot(txl, txe) / dr.select(ok, ss, 1.0),
+                                           -1.0, 1.0), 0.0)
+        self.cone = dr.clip(ss - self.c_tl * self.c_te, -1.0, 1.0)
+
+
+def f_dir(kappa, rho_r, rho_t):
+    """Back (kappa = 1) versus forward (kappa = -1) scattering weight."""
+    return (1.0 + kappa) * 0.5 * rho_r + (1.0 - kappa) * 0.5 * rho_t
+
+
+def f_surface(l_z, d, w_min, w_max):
+    """1 + d (smoothstep(w_min, w_max, L.z) - 1): hair darkening on the shadowed side."""
+    return 1.0 + d * (smoothstep(w_min, w_max, l_z) - 1.0)
+
+
+def psi_diffuse(kd, hair_color, s_tl):
+    """Kajiya-Kay diffuse K_d C_h |T x L| 2/pi^2 (hemispherical albedo K_d C_h)."""
+    return hair_color * (kd * s_tl * TWO_OVER_PI2)
+
+
+def cone_lobe(cone, p):
+    """max(0, cone)^p / (2 pi B(p)): the highlight's longitudinal profile, normalised.
+
+    Zero where cone <= 0 also for p = 0, matching B(p)'s domain [-pi/2, pi/2].
+    """
+    pos = cone > 0.0
+    c = dr.select(pos, cone, 1.0)
+    lobe = dr.exp(p * dr.log(c))
+    return dr.select(pos, lobe, 0.0) / (2.0 * math.pi * cos_power_integral(p))
+
+
+def psi_specular(ks, specular_color, cone, p):
+    """K_s C_p max(0, cone)^p / (2 pi B(p))."""
+    return specular_color * (ks * cone_lobe(cone, p))
+
+
+# -- shadows and the blend (steps 2a, 2c-2e) ---------------------------------
+
+def hair_shadow(shadow, alpha_l):
+    """1 - s alpha(L): the light that reaches the reference hair."""
+    return 1.0 - shadow * alpha_l
+
+
+def lambda_skin(kd_skin, skin_color, alpha_l, l_z):
+    """(1 - alpha(L)) K_skin C_s L.z / pi: Lambertian skin under the hair's shadow."""
+    return skin_color * ((1.0 - alpha_l) * kd_skin * dr.maximum(l_z, 0.0) * INV_PI)
+
+
+def blend(alpha_e, hair, skin):
+    """alpha(E) lambda_hair + (1 - alpha(E)) lambda_skin."""
+    return hair * alpha_e + skin * (1.0 - alpha_e)
+
+
+# -- sampling the highlight ---------------------------------------------------
+
+def sample_cone(e, t, p, u_r, u_a, u_phi):
+    """Sample L around the mirror cone of E: offset beta ~ cos^p, azimuth uniform.
+
+    beta is drawn exactly from cos^p on [-pi/2, pi/2] by Ulrich's method: with
+    u_r, u_a uniform, sin(beta) = sqrt(1 - u_r^(2/p)) cos(2 pi u_a). The hair
+    angle of L is theta_L = pi - theta_E - beta; samples with theta_L outside
+    [0, pi] are invalid (the returned flag is False). Returns (L, valid).
+    """
+    c_te = dr.dot(t, e)
+    s_te = dr.norm(dr.cross(t, e))
+    # 1 - u^(2/p) = -expm1(2 ln u / p); p = 0 gives the arcsine law of u = sin(beta).
+    z = 2.0 * dr.log(dr.maximum(u_r, TINY)) / dr.maximum(p, TINY)
+    r2 = dr.clip(-expm1(dr.maximum(z, -1e30)), 0.0, 1.0)
+    s_b = dr.sqrt(r2) * dr.cos(2.0 * math.pi * u_a)
+    c_b = dr.sqrt(dr.maximum(1.0 - s_b * s_b, 0.0))
+    # theta_L = pi - (theta_E + beta)
+    c_l = s_te * s_b - c_te * c_b
+    s_l = s_te * c_b + c_te * s_b
+    valid = s_l >= 0.0
+    s_phi, c_phi = dr.sincos(2.0 * math.pi * u_phi)
+    a, b = coordinate_system(t)
+    l = t * c_l + (a * c_phi + b * s_phi) * s_l
+    return l, valid
+
+
+def cone_pdf(geo, p):
+    """Solid-angle density of ``sample_cone``: cos^p(beta) / (2 pi B(p) |T x L|)."""
+    return cone_lobe(geo.cone, p) / dr.maximum(geo.s_tl, EPS)
+
+
+def coordinate_system(n):
+    """Two unit vectors orthogonal to unit n and to each other (Duff et al. 2017)."""
+    sign = dr.select(n.z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + n.z)
+    b = n.x * n.y * a
+    vec = type(n)
+    return (vec(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+            vec(b, sign + n.y * n.y * a, -n.y))
+
+
+# -- the whole BSDF -------------------------------------------------------------
+
+class FurParams:
+    """The model's parameters at a point: a plain namespace of Dr.Jit values.
+
+    Fields: hair_color, skin_color, specular_color (spectra); kd, ks, exponent,
+    kd_skin, density, hair_area, hair_count, shadow, reflect, transmit,
+    surface_attenuation, surface_cos_min, surface_cos_max (floats); tangent
+    (the unit reference tangent T in the local frame).
+    """
+
+
+def eval_lobes(e, l, p):
+    """(diffuse, glossy) parts of eval(E, L) = BSDF * cos, for E.z, L.z > 0.
+
+    diffuse = alpha(E) (1 - s alpha(L)) f_dir f_surf psi_d + (1 - alpha(E)) lambda_skin
+    glossy  = alpha(E) (1 - s alpha(L)) f_dir f_surf psi_s
+    """
+    t = p.tangent
+    alpha_e = opacity_from(e, t, p.density, p.hair_area, p.hair_count)
+    alpha_l = opacity_from(l, t, p.density, p.hair_area, p.hair_count)
+    geo = HairGeometry(t, l, e)
+    hair = (alpha_e * hair_shadow(p.shadow, alpha_l)
+            * f_dir(geo.kappa, p.reflect, p.transmit)
+            * f_surface(l.z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max))
+    diffuse = (psi_diffuse(p.kd, p.hair_color, geo.s_tl) * hair
+               + lambda_skin(p.kd_skin, p.skin_color, alpha_l, l.z) * (1.0 - alpha_e))
+    glossy = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent) * hair
+    return diffuse, glossy
+
+
+def specular_probability(e, p):
+    """Probability of sampling the highlight cone rather than the cosine lobe.
+
+    Proportional to the lobes' albedo bounds: alpha(E) K_s C_p for the highlight,
+    alpha(E) K_d C_h + (1 - alpha(E)) K_skin C_s for the rest (colour means).
+    """
+    alpha_e = opacity_from(e, p.tangent, p.density, p.hair_area, p.hair_count)
+    w_s = alpha_e * p.ks * dr.mean(p.specular_color)
+    w_d = alpha_e * p.kd * dr.mean(p.hair_color) \
+        + (1.0 - alpha_e) * p.kd_skin * dr.mean(p.skin_color)
+    total = w_s + w_d
+    return dr.select(total > 0.0, w_s / dr.select(total > 0.0, total, 1.0), 0.0)
+
+
+def mixture_pdf(e, l, p, p_spec):
+    """Density of ``sample_mixture``: (1 - p_spec) L.z / pi + p_spec cone_pdf."""
+    geo = HairGeometry(p.tangent, l, e)
+    return ((1.0 - p_spec) * dr.maximum(l.z, 0.0) * INV_PI
+            + p_spec * cone_pdf(geo, p.exponent))
+
+
+def sample_mixture(e, p, p_spec, sample1, sample2):
+    """Draw L from the mixture; sample1 picks the lobe and is reused, rescaled.
+
+    Returns (L, glossy, valid): glossy marks the highlight lobe, valid is False
+    for a cone sample whose hair angle falls outside [0, pi].
+    """
+    glossy = sample1 < p_spec
+    u = dr.select(glossy, sample1 / dr.select(glossy, p_spec, 1.0), 0.0)
+    l_cone, valid_cone = sample_cone(e, p.tangent, p.exponent, u, sample2.x, sample2.y)
+    l_cos = square_to_cosine_hemisphere(sample2)
+    l = dr.select(glossy, l_cone, type(l_cone)(*l_cos))
+    return l, glossy, dr.select(glossy, valid_cone, True)
+
+
+def square_to_cosine_hemisphere(u):
+    """Cosine-weighted direction on the upper hemisphere (Malley: r = sqrt(u.x))."""
+    r = dr.sqrt(u.x)
+    s, c = dr.sincos(2.0 * math.pi * u.y)
+    return r * c, r * s, dr.sqrt(dr.maximum(1.0 - u.x, 0.0))

@@ -1,0 +1,54 @@
+"""Registration of the fakefur plugins with Mitsuba, for every variant.
+
+``mi.BSDF`` is bound when a class is defined, so each variant gets its own
+class, built when that variant becomes active.
+"""
+
+import mitsuba as mi
+
+from .bsdfs.fakefur import make_fakefur_class
+
+_callback_installed = False
+_classes = {}
+
+
+def _polarized_factory(props):
+    raise RuntimeError(f'fakefur: polarized variants are not supported '
+                       f'(active: {mi.variant()}); use an _rgb, _spectral or _mono one')
+
+
+def register_variant():
+    """Register the plugins for the active variant (no-op with no variant set)."""
+    variant = mi.variant()
+    if variant is None:
+        return
+    if 'polarized' in variant:
+        mi.register_bsdf('fakefur', _polarized_factory)
+        return
+    if variant not in _classes:
+        _classes[variant] = make_fakefur_class(mi)
+    cls = _classes[variant]
+    mi.register_bsdf('fakefur', lambda props: cls(props))
+
+
+def _on_variant_change(old, new):
+    if new is not None:
+        register_variant()
+
+
+def register():
+    """Register fakefur for the active variant and for every variant set later.
+
+    Safe to call more than once; ``import fakefur_mi`` calls it.
+    """
+    global _callback_installed
+    if not _callback_installed:
+        mi.detail.add_variant_callback(_on_variant_change)
+        _callback_installed = True
+    register_variant()
+
+
+def fakefur_class():
+    """The fakefur BSDF class of the active variant."""
+    register_variant()
+    return _classes[mi.variant()]

@@ -1,0 +1,44 @@
+"""Variant fixtures in the manner of Mitsuba's own src/conftest.py.
+
+Each fixture sets a variant and skips the test where that variant is not built
+into this Mitsuba or has no device (cuda_* without a GPU, llvm_* without a
+usable LLVM library).
+"""
+
+import drjit as dr
+import mitsuba as mi
+import pytest
+
+import fakefur_mi
+
+RGB = ['scalar_rgb', 'llvm_ad_rgb', 'cuda_ad_rgb']
+ALL = ['scalar_rgb', 'scalar_spectral', 'llvm_ad_rgb', 'llvm_ad_spectral', 'llvm_ad_mono',
+       'cuda_ad_rgb', 'cuda_ad_spectral', 'cuda_ad_mono']
+JIT_RGB = ['llvm_ad_rgb', 'cuda_ad_rgb']
+
+
+def set_variant_or_skip(variant):
+    if variant not in mi.variants():
+        pytest.skip(f'variant {variant} is not built into this Mitsuba')
+    if variant.startswith('cuda_') and not dr.has_backend(dr.JitBackend.CUDA):
+        pytest.skip(f'{variant}: no CUDA device')
+    if variant.startswith('llvm_'):
+        problem = fakefur_mi.llvm_problem()
+        if problem:
+            pytest.skip(f'{variant}: {problem}')
+    mi.set_variant(variant)
+    return variant
+
+
+def _make(name, variants):
+    @pytest.fixture(params=variants, name=name)
+    def fixture(request):
+        return set_variant_or_skip(request.param)
+    return fixture
+
+
+variants_all = _make('variants_all', ALL)
+variants_all_rgb = _make('variants_all_rgb', RGB)
+variants_jit_rgb = _make('variants_jit_rgb', JIT_RGB)
+variant_scalar_rgb = _make('variant_scalar_rgb', ['scalar_rgb'])
+variant_llvm_ad_rgb = _make('variant_llvm_ad_rgb', ['llvm_ad_rgb'])

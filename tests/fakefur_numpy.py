@@ -1,0 +1,82 @@
+"""An independent numpy (float64) implementation of MODEL.md, for the tests.
+
+Written from MODEL.md's formulas as they stand (sines by sqrt(1 - c^2), kappa by
+its closed form, B(p) by math.lgamma), not from fakefur_mi.model, so that the
+two can disagree.
+"""
+
+import math
+
+import numpy as np
+
+DEFAULTS = dict(kd=0.5, ks=0.5, exponent=20.0, kd_skin=1.0, density=1.0, hair_area=0.15,
+                hair_count=100.0, shadow=0.5, reflect=1.0, transmit=1.0,
+                surface_attenuation=1.0, surface_cos_min=0.0, surface_cos_max=0.25,
+                hair_color=(0.63759687, 0.28744084, 0.17788842),
+                skin_color=(1.0, 0.4677838, 0.5332764), specular_color=(1.0, 1.0, 1.0),
+                tangent=(1.0, 1.0, 3.0))
+
+
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)
+
+
+def alpha(v, t, prm):
+    """alpha(V) of MODEL.md."""
+    cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
+    sin_vt = np.sqrt(1.0 - cos_vt ** 2)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        x = prm['density'] * prm['hair_area'] * sin_vt / v[..., 2]
+    n = prm['hair_count']
+    if n == 0:
+        a = 1.0 - np.exp(-x)
+    else:
+        a = 1.0 - np.clip(1.0 - x / n, 0.0, 1.0) ** n
+    return np.where(v[..., 2] > 0, a, 1.0)
+
+
+def beta_integral(p):
+    return math.sqrt(math.pi) * math.exp(math.lgamma((p + 1) / 2) - math.lgamma(p / 2 + 1))
+
+
+def smoothstep(a, b, x):
+    t = np.clip((x - a) / (b - a), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def eval_fakefur(e, l, prm, components=(True, True)):
+    """eval(E, L) (BSDF times cosine) for arrays of unit vectors e, l of shape (N, 3).
+
+    Returns an (N, 3) array: one column per colour channel.
+    """
+    t = np.asarray(prm['tangent'], dtype=np.float64)
+    t = t / np.linalg.norm(t)
+    c_tl, c_te = _dot(t, l), _dot(t, e)
+    s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
+    s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        kappa = (_dot(l, e) - c_tl * c_te) / (s_tl * s_te)
+    kappa = np.where(s_tl * s_te > 1e-12, kappa, 0.0)
+    fdir = (1 + kappa) / 2 * prm['reflect'] + (1 - kappa) / 2 * prm['transmit']
+    fsurf = 1 + prm['surface_attenuation'] * (
+        smoothstep(prm['surface_cos_min'], prm['surface_cos_max'], l[:, 2]) - 1)
+    ch = np.asarray(prm['hair_color'])
+    cs = np.asarray(prm['skin_color'])
+    cp = np.asarray(prm['specular_color'])
+    p = prm['exponent']
+    psi_d = prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
+    cone = -c_tl * c_te + s_tl * s_te
+    lobe = np.where(cone > 0, np.maximum(cone, 0) ** p, 0.0)  # 0^0 = 0 outside the lobe
+    psi_s = prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * beta_integral(p)))[:, None]
+    psi_hair_d = (fdir * fsurf)[:, None] * psi_d
+    psi_hair_s = (fdir * fsurf)[:, None] * psi_s
+    a_e, a_l = alpha(e, t, prm), alpha(l, t, prm)
+    shadow = (1 - prm['shadow'] * a_l)[:, None]
+    skin = ((1 - a_l) * prm['kd_skin'] * l[:, 2] / math.pi)[:, None] * cs[None, :]
+    out = np.zeros((len(e), 3))
+    if components[0]:
+        out += a_e[:, None] * shadow * psi_hair_d + (1 - a_e)[:, None] * skin
+    if components[1]:
+        out += a_e[:, None] * shadow * psi_hair_s
+    front = (e[:, 2] > 0) & (l[:, 2] > 0)
+    return np.where(front[:, None], out, 0.0)

@@ -1,0 +1,735 @@
+"""Tests of the fakefur BSDF: the model against a numpy twin, sampling, stability,
+parameters, loading and errors."""
+
+import math
+import os
+import subprocess
+import sys
+import textwrap
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import fakefur_mi
+from fakefur_numpy import DEFAULTS, alpha, beta_integral, eval_fakefur
+
+COLORS = ('hair_color', 'skin_color', 'specular_color')
+
+
+# -- helpers -------------------------------------------------------------------
+
+def to_dict(prm):
+    """A Mitsuba dict for the numpy twin's parameter dict."""
+    d = {'type': 'fakefur'}
+    for k, v in prm.items():
+        if k in COLORS:
+            d[k] = {'type': 'rgb', 'value': [float(c) for c in v]}
+        elif k == 'tangent':
+            d[k] = [float(c) for c in v]
+        elif k == 'hair_count':
+            d[k] = int(v)
+        else:
+            d[k] = float(v)
+    return d
+
+
+def random_params(rng, max_exponent=200.0):
+    prm = dict(DEFAULTS)
+    prm.update(kd=rng.uniform(0, 1), ks=rng.uniform(0, 1), exponent=rng.uniform(0, max_exponent),
+               kd_skin=rng.uniform(0, 1), density=rng.uniform(0, 5),
+               hair_area=rng.uniform(0, 1), hair_count=float(rng.choice([0, 1, 2, 7, 100, 1000])),
+               shadow=rng.uniform(0, 1), reflect=rng.uniform(0, 1), transmit=rng.uniform(0, 1),
+               surface_attenuation=rng.uniform(0, 1), surface_cos_min=rng.uniform(0, 0.3),
+               hair_color=tuple(rng.uniform(0, 1, 3)), skin_color=tuple(rng.uniform(0, 1, 3)),
+               specular_color=tuple(rng.uniform(0, 1, 3)), tangent=tuple(rng.normal(size=3)))
+    prm['surface_cos_max'] = prm['surface_cos_min'] + rng.uniform(0, 0.5)
+    return prm
+
+
+def upper_dirs(rng, n):
+    v = rng.normal(size=(n, 3))
+    v[:, 2] = np.abs(v[:, 2])
+    return v / np.linalg.norm(v, axis=1)[:, None]
+
+
+def interaction(e, uv=None):
+    """A zeroed SurfaceInteraction (as chi2's BSDFAdapter builds) with wi = e."""
+    n = len(e)
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.wi = mi.Vector3f(e.T.astype(np.float32))
+    if uv is not None:
+        si.uv = mi.Point2f(uv.T.astype(np.float32))
+    return si
+
+
+def jit_eval(bsdf, e, l, ctx=None, uv=None):
+    ctx = ctx if ctx is not None else mi.BSDFContext()
+    f = bsdf.eval(ctx, interaction(e, uv), mi.Vector3f(l.T.astype(np.float32)))
+    f = np.array(f).reshape(-1, dr.width(f))  # (channels, n); width 1 broadcasts
+    return np.broadcast_to(f, (f.shape[0], len(e))).T
+
+
+def scalar_eval(bsdf, e, l, ctx=None):
+    ctx = ctx if ctx is not None else mi.BSDFContext()
+    out = []
+    for ei, li in zip(e, l):
+        si = dr.zeros(mi.SurfaceInteraction3f)
+        si.wi = mi.Vector3f(*ei)
+        out.append(np.array(bsdf.eval(ctx, si, mi.Vector3f(*li))).ravel())
+    return np.array(out)
+
+
+def assert_close(f, ref, rtol=1e-3):
+    """|f - ref| <= rtol |ref| + 1e-6 max|ref| (a floor for float32 near-zeros)."""
+    tol = rtol * np.abs(ref) + 1e-6 * max(np.abs(ref).max(), 1e-30)
+    err = np.abs(f - ref)
+    i = np.unravel_index(np.argmax(err - tol), err.shape)
+    assert np.all(err <= tol), f'worst at {i}: got {f[i]}, expected {ref[i]}'
+
+
+# -- the model -----------------------------------------------------------------
+
+def test_eval_matches_numpy_jit(variants_jit_rgb):
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        prm = random_params(rng)
+        bsdf = mi.load_dict(to_dict(prm))
+        e, l = upper_dirs(rng, 2000), upper_dirs(rng, 2000)
+        assert_close(jit_eval(bsdf, e, l), eval_fakefur(e, l, prm))
+
+
+def test_eval_matches_numpy_scalar(variant_scalar_rgb):
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        prm = random_params(rng)
+        bsdf = mi.load_dict(to_dict(prm))
+        e, l = upper_dirs(rng, 60), upper_dirs(rng, 60)
+        assert_close(scalar_eval(bsdf, e, l), eval_fakefur(e, l, prm))
+
+
+def test_components(variants_jit_rgb):
+    """ctx.component and ctx.type_mask select the diffuse (0) and glossy (1) lobes."""
+    rng = np.random.default_rng(9)
+    prm = random_params(rng, max_exponent=50)
+    bsdf = mi.load_dict(to_dict(prm))
+    assert bsdf.component_count() == 2
+    e, l = upper_dirs(rng, 1000), upper_dirs(rng, 1000)
+    for comp, mask in ((0, (True, False)), (1, (False, True))):
+        ctx = mi.BSDFContext()
+        ctx.component = comp
+        assert_close(jit_eval(bsdf, e, l, ctx), eval_fakefur(e, l, prm, mask))
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, mi.BSDFFlags.GlossyReflection)
+    assert_close(jit_eval(bsdf, e, l, ctx), eval_fakefur(e, l, prm, (False, True)))
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, mi.BSDFFlags.DiffuseTransmission)
+    assert np.all(jit_eval(bsdf, e, l, ctx) == 0)
+
+
+def test_one_sided(variant_llvm_ad_rgb):
+    rng = np.random.default_rng(10)
+    bsdf = mi.load_dict({'type': 'fakefur'})
+    e, l = upper_dirs(rng, 100), upper_dirs(rng, 100)
+    below = l * np.array([1, 1, -1])
+    assert np.all(jit_eval(bsdf, e, below) == 0)
+    assert np.all(jit_eval(bsdf, below, l) == 0)
+    si = interaction(e)
+    assert np.all(np.array(bsdf.pdf(mi.BSDFContext(), si, mi.Vector3f(below.T))) == 0)
+
+
+def test_defaults(variant_llvm_ad_rgb):
+    """The sRGB defaults are colour-science's decoding of figure 4's colours."""
+    import colour
+    params = mi.traverse(mi.load_dict({'type': 'fakefur'}))
+    for name, srgb in (('hair_color', (209, 146, 117)), ('skin_color', (255, 182, 193))):
+        expected = colour.cctf_decoding(np.array(srgb) / 255, function='sRGB')
+        assert np.allclose(np.array(params[f'{name}.value']).ravel(), expected, atol=1e-6)
+    assert np.allclose(np.array(params['tangent']).ravel(), [1, 1, 3])
+    assert params['hair_count'][0] == 100
+
+
+def test_hair_geometry_alternative(variant_llvm_ad_rgb):
+    """length / radius_base / radius_tip give A_h = l (r_b + r_t)."""
+    rng = np.random.default_rng(11)
+    e, l = upper_dirs(rng, 500), upper_dirs(rng, 500)
+    geo = mi.load_dict({'type': 'fakefur', 'length': 2.0, 'radius_base': 0.05,
+                        'radius_tip': 0.01, 'density': 3.0})
+    prm = dict(DEFAULTS, hair_area=2.0 * 0.06, density=3.0)
+    assert_close(jit_eval(geo, e, l), eval_fakefur(e, l, prm))
+
+
+def test_alpha_limits():
+    """The numpy twin's alpha: n -> infinity limit, grazing limit, small-x slope."""
+    t = np.array([0.0, 0.0, 1.0])
+    v = np.array([[math.sin(1.0), 0.0, math.cos(1.0)]])
+    prm = dict(DEFAULTS, density=2.0, hair_area=0.3, hair_count=1e7)
+    x = 2.0 * 0.3 * math.tan(1.0)
+    assert abs(alpha(v, t, prm)[0] - (1 - math.exp(-x))) < 1e-6
+    assert abs(alpha(v, t, dict(prm, hair_count=0))[0] - (1 - math.exp(-x))) < 1e-12
+    assert abs(alpha(v, t, dict(prm, hair_count=1))[0] - min(x, 1.0)) < 1e-12
+
+
+def test_beta_integral():
+    """B(p) of the twin against a trapezoid integral of cos^p."""
+    th = np.linspace(-math.pi / 2, math.pi / 2, 200001)
+    for p in (0.0, 1.0, 2.5, 20.0, 300.0):
+        assert abs(np.trapezoid(np.cos(th) ** p, th) / beta_integral(p) - 1) < 1e-6
+
+
+def test_cos_power_integral_float32(variant_llvm_ad_rgb):
+    """The plugin's B(p) (lgamma, then the asymptotic series) to 1e-5 in float32."""
+    from fakefur_mi import model
+    ps = np.concatenate([np.linspace(0, 40, 401), np.geomspace(40, 1e5, 200)])
+    got = np.array(model.cos_power_integral(mi.Float(ps.astype(np.float32))))
+    ref = np.array([beta_integral(float(np.float32(p))) for p in ps])
+    assert np.max(np.abs(got / ref - 1)) < 1e-5
+
+
+# -- energy --------------------------------------------------------------------
+
+def hemisphere_grid(n_mu=512, n_phi=1024):
+    mu = (np.arange(n_mu) + 0.5) / n_mu
+    phi = (np.arange(n_phi) + 0.5) / n_phi * 2 * math.pi
+    mu, phi = np.meshgrid(mu, phi, indexing='ij')
+    s = np.sqrt(1 - mu ** 2)
+    dirs = np.stack([s * np.cos(phi), s * np.sin(phi), mu], axis=-1).reshape(-1, 3)
+    return dirs, 2 * math.pi / (n_mu * n_phi)
+
+
+def albedo(bsdf, e, dirs, d_omega):
+    """Midpoint-rule integral of eval(E, L) over the hemisphere of L."""
+    n = len(dirs)
+    si = interaction(np.repeat(e[None, :], n, axis=0))
+    f = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(dirs.T.astype(np.float32))))
+    return f.reshape(f.shape[0], -1).sum(axis=1) * d_omega
+
+
+FURNACE_WI = [(0.0, 0.0, 1.0), (0.5, 0.1, 0.86), (0.9, -0.3, 0.3), (-0.99, 0.0, 0.14),
+              (0.0, 0.999, 0.0447)]
+
+
+@pytest.mark.parametrize('config', [
+    dict(kd=0.5, ks=0.5),
+    dict(kd=0.2, ks=0.8, exponent=100.0, density=30.0, hair_area=0.5, shadow=0.0),
+    dict(kd=1.0, ks=0.0, density=1e3, shadow=0.0, tangent=[1, 0, 0]),
+    dict(kd=0.0, ks=1.0, exponent=0.0, density=50.0, shadow=0.0, tangent=[0, 0, 1]),
+    dict(kd=0.3, ks=0.7, exponent=5.0, density=10.0, shadow=0.0, hair_count=0,
+         tangent=[0.3, -1, 0.2]),
+])
+def test_white_furnace(variant_llvm_ad_rgb, config):
+    """kd + ks <= 1, colours and rho <= 1: albedo <= 1 for every wi."""
+    d = {'type': 'fakefur', 'surface_attenuation': 0.0, 'kd_skin': 1.0,
+         'hair_color': 1.0, 'skin_color': 1.0, 'specular_color': 1.0}
+    d.update(config)
+    bsdf = mi.load_dict(d)
+    dirs, d_omega = hemisphere_grid()
+    for wi in FURNACE_WI:
+        e = np.array(wi) / np.linalg.norm(wi)
+        a = albedo(bsdf, e, dirs, d_omega)
+        assert np.all(a <= 1.0 + 2e-3), (wi, a)
+        assert np.all(a > 0.0)
+
+
+def test_furnace_no_fur(variant_llvm_ad_rgb):
+    """Density 0: the albedo is exactly kd_skin * skin_color (a Lambertian skin)."""
+    bsdf = mi.load_dict({'type': 'fakefur', 'density': 0.0, 'kd_skin': 0.8,
+                         'skin_color': {'type': 'rgb', 'value': [0.9, 0.5, 0.2]}})
+    dirs, d_omega = hemisphere_grid()
+    for wi in FURNACE_WI:
+        e = np.array(wi) / np.linalg.norm(wi)
+        assert np.allclose(albedo(bsdf, e, dirs, d_omega), 0.8 * np.array([0.9, 0.5, 0.2]),
+                           rtol=1e-3)
+
+
+# -- sampling ------------------------------------------------------------------
+
+CHI2_CASES = [
+    ('default', {}, (0.0, 0.0, 1.0)),
+    ('default_oblique', {}, (0.6, 0.2, 0.3)),
+    ('narrow', {'exponent': 100.0}, (0.3, -0.4, 0.8)),
+    ('narrow_grazing', {'exponent': 100.0}, (0.9999, 0.0, 0.01)),
+    ('grazing', {}, (-0.2, 0.999, 0.005)),
+    ('flat_lobe', {'exponent': 0.0, 'ks': 0.9, 'kd': 0.1}, (0.5, 0.5, 0.7)),
+    ('p1_dense', {'exponent': 1.0, 'tangent': [1, 0, 0.1], 'density': 10.0}, (0.2, 0.1, 0.9)),
+    ('glossy_only', {'kd': 0.0, 'kd_skin': 0.0, 'ks': 1.0, 'density': 100.0,
+                     'exponent': 30.0}, (0.4, 0.0, 0.9)),
+    ('world_zero_frame', {'tangent_space': 'world', 'exponent': 40.0}, (0.5, 0.0, 0.86)),
+    ('n_infinite', {'hair_count': 0, 'density': 5.0, 'tangent': [-1, 2, 0.5]},
+     (0.1, 0.7, 0.7)),
+]
+
+
+@pytest.mark.parametrize('name,config,wi', CHI2_CASES, ids=[c[0] for c in CHI2_CASES])
+def test_chi2(variants_jit_rgb, name, config, wi):
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+    d = {'type': 'fakefur'}
+    d.update(config)
+    wi = np.array(wi) / np.linalg.norm(wi)
+    sample_func, pdf_func = BSDFAdapter('fakefur', d, wi=mi.ScalarVector3f(*wi))
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func,
+                         pdf_func=pdf_func, sample_dim=3, ires=16)
+    assert chi2.run(), chi2.messages
+
+
+@pytest.mark.parametrize('component', [0, 1])
+def test_chi2_single_component(variant_llvm_ad_rgb, component):
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+    ctx = mi.BSDFContext()
+    ctx.component = component
+    wi = np.array([0.4, 0.3, 0.8]) / np.linalg.norm([0.4, 0.3, 0.8])
+    sample_func, pdf_func = BSDFAdapter('fakefur', {'type': 'fakefur', 'exponent': 50.0},
+                                        wi=mi.ScalarVector3f(*wi), ctx=ctx)
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func,
+                         pdf_func=pdf_func, sample_dim=3, ires=16)
+    assert chi2.run(), chi2.messages
+
+
+def sample_batch(bsdf, e, n, seed, ctx=None):
+    ctx = ctx if ctx is not None else mi.BSDFContext()
+    rng = np.random.default_rng(seed)
+    si = interaction(np.repeat(e[None, :], n, axis=0))
+    s1 = mi.Float(rng.uniform(size=n).astype(np.float32))
+    s2 = mi.Point2f(rng.uniform(size=(2, n)).astype(np.float32))
+    bs, w = bsdf.sample(ctx, si, s1, s2)
+    return si, bs, w
+
+
+def test_sample_weight_and_pdf(variants_jit_rgb):
+    """sample()'s pdf is pdf(wo), its weight eval(wo) / pdf(wo); eval_pdf = (eval, pdf)."""
+    ctx = mi.BSDFContext()
+    for config in ({}, {'exponent': 100.0, 'density': 20.0}, {'ks': 0.0}):
+        bsdf = mi.load_dict(dict({'type': 'fakefur'}, **config))
+        e = np.array([0.5, -0.2, 0.84]) / np.linalg.norm([0.5, -0.2, 0.84])
+        si, bs, w = sample_batch(bsdf, e, 10000, 1)
+        f = np.array(bsdf.eval(ctx, si, bs.wo))
+        pdf = np.array(bsdf.pdf(ctx, si, bs.wo))
+        f2, pdf2 = bsdf.eval_pdf(ctx, si, bs.wo)
+        w, bpdf = np.array(w), np.array(bs.pdf)
+        ok = bpdf > 0
+        glossy = np.array(bs.sampled_component) == 1
+        assert np.all(ok[~glossy])  # cosine samples are always valid
+        assert ok.mean() > 0.3  # cone samples may leave the hemisphere
+        assert np.allclose(bpdf[ok], pdf[ok], rtol=1e-5)
+        assert np.allclose(w[:, ok], f[:, ok] / pdf[ok], rtol=1e-4, atol=1e-7)
+        assert np.all(w[:, ~ok] == 0)
+        assert np.array_equal(np.array(f2), f) and np.array_equal(np.array(pdf2), pdf)
+        flags = np.array(bs.sampled_type)
+        assert np.all(flags[glossy] == +(mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide))
+        assert np.all(flags[~glossy] == +(mi.BSDFFlags.DiffuseReflection
+                                          | mi.BSDFFlags.FrontSide))
+        assert (glossy.mean() > 0) == (config.get('ks', 0.5) > 0)
+
+
+def test_sampling_estimates_albedo(variant_llvm_ad_rgb):
+    """The mean sample weight estimates the albedo that quadrature gives."""
+    bsdf = mi.load_dict({'type': 'fakefur', 'exponent': 60.0, 'density': 8.0})
+    dirs, d_omega = hemisphere_grid()
+    e = np.array([0.3, 0.5, 0.81]) / np.linalg.norm([0.3, 0.5, 0.81])
+    ref = albedo(bsdf, e, dirs, d_omega)
+    _, _, w = sample_batch(bsdf, e, 400000, 2)
+    w = np.array(w)
+    est, err = w.mean(axis=1), w.std(axis=1) / math.sqrt(w.shape[1])
+    assert np.all(np.abs(est - ref) < 5 * err + 1e-4), (est, ref, err)
+
+
+# -- stability on hard cases -----------------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+HARD_PARAMS = st.fixed_dictionaries({
+    'density': st.sampled_from([0.0, 1e-6, 1.0, 1e3, 1e6]) | st.floats(0, 1e6),
+    'hair_area': st.sampled_from([0.0, 0.15, 1.0, 10.0]),
+    'hair_count': st.sampled_from([0, 1, 2, 100, 10 ** 6]),
+    'exponent': st.sampled_from([0.0, 1e-3, 1.0, 20.0, 1e3, 1e4]) | st.floats(0, 1e4),
+    'shadow': st.floats(0, 1),
+    'kd': st.floats(0, 1), 'ks': st.floats(0, 1),
+    'tangent': st.sampled_from([(0, 0, 0), (0, 0, 1), (0, 0, -1), (1, 0, 0), (1, 1, 3),
+                                (1e-9, 0, 1), (1, 0, 1e-9), (0, 1e-30, 0)])
+    | st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+})
+
+
+def hard_directions(t):
+    """Grazing directions, directions along T, N and the mirror of T, and near them."""
+    t = np.asarray(t, dtype=np.float64)
+    nt = np.linalg.norm(t)
+    t = t / nt if nt > 1e-7 else np.array([0.0, 0.0, 1.0])
+    dirs = [(0, 0, 1), (1, 0, 1e-7), (0, 1, 1e-7), (1, 0, 0), (-0.7071, 0.7071, 0),
+            (1, 1e-7, 1e-7), tuple(t), tuple(-t), (t[0], t[1], abs(t[2])),
+            (t[0] + 1e-4, t[1], abs(t[2]) + 1e-7), (-t[0], -t[1], abs(t[2]) + 1e-7),
+            (1e-4, 0, 1), (0.3, 0.4, 0.866)]
+    d = np.array(dirs, dtype=np.float64)
+    n = np.linalg.norm(d, axis=1)
+    return d / np.where(n > 0, n, 1)[:, None]
+
+
+class HardCase:
+    """One loaded BSDF whose parameters each example sets through mi.traverse."""
+    bsdf = params = None
+
+
+@given(prm=HARD_PARAMS)
+@settings(max_examples=150, deadline=None)
+def test_hard_cases_finite(prm):
+    set_or_skip = __import__('conftest').set_variant_or_skip
+    set_or_skip('llvm_ad_rgb')
+    if HardCase.bsdf is None or HardCase.bsdf.variant_name() != mi.variant():
+        HardCase.bsdf = mi.load_dict({'type': 'fakefur'})
+        HardCase.params = mi.traverse(HardCase.bsdf)
+    params = HardCase.params
+    for k in ('density', 'hair_area', 'exponent', 'shadow', 'kd', 'ks'):
+        params[f'{k}.value'] = prm[k]
+    params['hair_count'] = float(prm['hair_count'])
+    params['tangent'] = mi.Vector3f(prm['tangent'])
+    params.update()
+    bsdf = HardCase.bsdf
+    d = hard_directions(prm['tangent'])
+    e = np.repeat(d, len(d), axis=0)
+    l = np.tile(d, (len(d), 1))
+    ctx = mi.BSDFContext()
+    si = interaction(e)
+    f, pdf = bsdf.eval_pdf(ctx, si, mi.Vector3f(l.T.astype(np.float32)))
+    f, pdf = np.array(f), np.array(pdf)
+    assert np.all(np.isfinite(f)) and np.all(f >= 0)
+    assert np.all(np.isfinite(pdf)) and np.all(pdf >= 0)
+    rng = np.random.default_rng(0)
+    s1 = mi.Float(rng.uniform(size=len(e)).astype(np.float32))
+    s2 = mi.Point2f(rng.uniform(size=(2, len(e))).astype(np.float32))
+    bs, w = bsdf.sample(ctx, si, s1, s2)
+    w, bpdf = np.array(w), np.array(bs.pdf)
+    assert np.all(np.isfinite(w)) and np.all(w >= 0)
+    assert np.all(np.isfinite(bpdf)) and np.all(bpdf >= 0)
+    wo = np.array(bs.wo)
+    assert np.all(np.isfinite(wo))
+
+
+def test_float32_near_parallel(variant_llvm_ad_rgb):
+    """|cos| ~ 1: sines from cross products keep eval accurate next to T."""
+    t = np.array([0.2, -0.3, 0.93])
+    t /= np.linalg.norm(t)
+    prm = dict(DEFAULTS, tangent=tuple(t), density=4.0, exponent=10.0)
+    bsdf = mi.load_dict(to_dict(prm))
+    rng = np.random.default_rng(3)
+    off = rng.normal(size=(2000, 3)) * np.geomspace(1e-3, 1e-1, 2000)[:, None]
+    l = t + off
+    l /= np.linalg.norm(l, axis=1)[:, None]
+    e = upper_dirs(rng, 2000)
+    l32 = l.astype(np.float32).astype(np.float64)  # the directions float32 sees
+    l32 /= np.linalg.norm(l32, axis=1)[:, None]
+    assert_close(jit_eval(bsdf, e, l32), eval_fakefur(e, l32, prm), rtol=2e-3)
+
+
+# -- textures ------------------------------------------------------------------
+
+def test_checkerboard_density(variant_llvm_ad_rgb):
+    """A checkerboard texture drives density point by point."""
+    bsdf = mi.load_dict({'type': 'fakefur', 'density': {
+        'type': 'checkerboard', 'color0': 0.5, 'color1': 4.0}})
+    rng = np.random.default_rng(4)
+    e, l = upper_dirs(rng, 400), upper_dirs(rng, 400)
+    uv = rng.uniform(0.02, 0.98, size=(400, 2))
+    # Mitsuba's checkerboard: color1 where (u < .5) == (v < .5), else color0
+    dens = np.where((uv[:, 0] < 0.5) == (uv[:, 1] < 0.5), 4.0, 0.5)
+    got = jit_eval(bsdf, e, l, uv=uv)
+    for dval in (0.5, 4.0):
+        m = dens == dval
+        assert_close(got[m], eval_fakefur(e[m], l[m], dict(DEFAULTS, density=dval)))
+
+
+def test_bitmap_hair_color(variant_llvm_ad_rgb, tmp_path):
+    """A bitmap hair colour is evaluated at the point's uv."""
+    img = np.zeros((2, 2, 3), dtype=np.float32)
+    img[0, 0], img[0, 1], img[1, 0], img[1, 1] = [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]
+    path = str(tmp_path / 'hair.exr')
+    mi.Bitmap(img).write(path)
+    bsdf = mi.load_dict({'type': 'fakefur', 'density': 10.0, 'hair_color': {
+        'type': 'bitmap', 'filename': path, 'filter_type': 'nearest', 'raw': True}})
+    rng = np.random.default_rng(5)
+    e, l = upper_dirs(rng, 200), upper_dirs(rng, 200)
+    uv = rng.uniform(0.05, 0.95, size=(200, 2))
+    got = jit_eval(bsdf, e, l, uv=uv)
+    px = img[(uv[:, 1] * 2).astype(int), (uv[:, 0] * 2).astype(int)]
+    for c in np.unique(px, axis=0):
+        m = np.all(px == c, axis=1)
+        assert_close(got[m], eval_fakefur(e[m], l[m], dict(DEFAULTS, density=10.0,
+                                                          hair_color=tuple(c))))
+
+
+PLY = """ply
+format ascii 1.0
+element vertex 4
+property float x
+property float y
+property float z
+property float hair_x
+property float hair_y
+property float hair_z
+element face 2
+property list uchar int vertex_indices
+end_header
+-1 -1 0 1 0 0.5
+1 -1 0 1 0 0.5
+1 1 0 0 1 0.5
+-1 1 0 0 1 0.5
+3 0 1 2
+3 0 2 3
+"""
+
+
+def test_mesh_attribute_tangent(variants_all, tmp_path):
+    """A per-vertex hair direction (mesh_attribute, world space), in every variant:
+    the same as a constant local tangent equal to the interpolated direction."""
+    path = tmp_path / 'quad.ply'
+    path.write_text(PLY)
+    fur = {'type': 'fakefur', 'density': 20.0, 'tangent_space': 'world',
+           'tangent': {'type': 'mesh_attribute', 'name': 'vertex_hair'}}
+    scene = mi.load_dict({'type': 'scene', 'quad': {'type': 'ply', 'filename': str(path),
+                                                    'bsdf': fur}})
+    e = mi.ScalarVector3f(0.3, -0.2, 0.93) / 0.9962
+    l = mi.ScalarVector3f(-0.5, 0.4, 0.77) / 1.0
+    ctx = mi.BSDFContext()
+    for x, y in ((0.9, -0.8), (-0.8, 0.9), (0.1, 0.2)):
+        si = scene.ray_intersect(mi.Ray3f(mi.Point3f(x, y, 1.0), mi.Vector3f(0, 0, -1)))
+        hair = si.shape.eval_attribute_3('vertex_hair', si)
+        si.wi = si.to_local(dr.normalize(mi.Vector3f(e)))
+        wo = si.to_local(dr.normalize(mi.Vector3f(l)))
+        f = np.array(si.bsdf().eval(ctx, si, wo)).ravel()
+        t_local = np.array(si.to_local(mi.Vector3f(hair))).ravel()
+        const = mi.load_dict({'type': 'fakefur', 'density': 20.0,
+                              'tangent': [float(c) for c in t_local]})
+        g = np.array(const.eval(ctx, si, wo)).ravel()
+        assert np.allclose(f, g, rtol=1e-5) and np.all(f > 0), (f, g)
+        if mi.is_rgb:
+            e_l = np.array(si.wi).ravel()
+            prm = dict(DEFAULTS, density=20.0, tangent=tuple(t_local))
+            ref = eval_fakefur(e_l[None] / np.linalg.norm(e_l),
+                               np.array(wo).reshape(1, 3) / np.linalg.norm(np.array(wo)), prm)
+            assert np.allclose(f, ref[0], rtol=2e-3), (f, ref)
+
+
+def test_spectral_tangent_is_raw(tmp_path):
+    """In spectral and mono variants an <rgb> tangent is three raw components."""
+    from conftest import set_variant_or_skip
+    for variant in ('llvm_ad_spectral', 'llvm_ad_mono', 'scalar_spectral'):
+        set_variant_or_skip(variant)
+        xml = ('<bsdf version="3.0.0" type="fakefur"><{0} name="tangent" value="1, -2, 0.5"/>'
+               '</bsdf>')
+        a = mi.traverse(mi.load_string(xml.format('rgb')))['tangent']
+        b = mi.traverse(mi.load_string(xml.format('vector')))['tangent']
+        assert np.allclose(np.array(a).ravel(), [1, -2, 0.5])
+        assert np.allclose(np.array(b).ravel(), [1, -2, 0.5])
+
+
+# -- loading, variants ----------------------------------------------------------
+
+def test_xml_and_dict_agree(variants_all_rgb):
+    xml = """<bsdf version="3.0.0" type="fakefur">
+        <rgb name="hair_color" value="0.7, 0.4, 0.2"/>
+        <float name="density" value="2.5"/>
+        <float name="exponent" value="35"/>
+        <integer name="hair_count" value="20"/>
+        <vector name="tangent" value="0, 1, 1"/>
+        <string name="tangent_space" value="local"/>
+    </bsdf>"""
+    a = mi.load_string(xml)
+    b = mi.load_dict({'type': 'fakefur', 'hair_color': {'type': 'rgb', 'value': [0.7, 0.4, 0.2]},
+                      'density': 2.5, 'exponent': 35.0, 'hair_count': 20,
+                      'tangent': [0, 1, 1], 'tangent_space': 'local'})
+    rng = np.random.default_rng(6)
+    e, l = upper_dirs(rng, 20), upper_dirs(rng, 20)
+    ev = scalar_eval if mi.variant().startswith('scalar') else jit_eval
+    fa, fb = ev(a, e, l), ev(b, e, l)
+    assert np.array_equal(fa, fb)
+    prm = dict(DEFAULTS, hair_color=(0.7, 0.4, 0.2), density=2.5, exponent=35.0,
+               hair_count=20.0, tangent=(0, 1, 1))
+    assert_close(fa, eval_fakefur(e, l, prm))
+
+
+def run_python(code):
+    env = dict(os.environ)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    return subprocess.run([sys.executable, '-c', textwrap.dedent(code)], env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_import_before_variant_then_switch():
+    """Import with no variant set sets none; fakefur then loads in each variant set."""
+    r = run_python("""
+        import mitsuba as mi
+        import fakefur_mi
+        assert mi.variant() is None, mi.variant()
+        for v in ['scalar_rgb', 'llvm_ad_rgb', 'scalar_spectral', 'llvm_ad_mono', 'llvm_ad_rgb']:
+            mi.set_variant(v)
+            b = mi.load_dict({'type': 'fakefur'})
+            assert b.variant_name() == v, (b.variant_name(), v)
+        print('ok')
+    """)
+    assert r.returncode == 0 and 'ok' in r.stdout, r.stderr
+
+
+def test_import_after_variant():
+    r = run_python("""
+        import mitsuba as mi
+        mi.set_variant('llvm_ad_rgb')
+        import fakefur_mi
+        mi.load_dict({'type': 'fakefur'})
+        mi.set_variant('scalar_rgb')
+        mi.load_dict({'type': 'fakefur'})
+        fakefur_mi.register()  # idempotent
+        mi.load_dict({'type': 'fakefur'})
+        print('ok')
+    """)
+    assert r.returncode == 0 and 'ok' in r.stdout, r.stderr
+
+
+def tiny_scene(bsdf):
+    return {
+        'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 4},
+        'sensor': {'type': 'perspective', 'fov': 35,
+                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 4],
+                                                              target=[0, 0, 0], up=[0, 1, 0]),
+                   'film': {'type': 'hdrfilm', 'width': 16, 'height': 16},
+                   'sampler': {'type': 'independent', 'sample_count': 4}},
+        'ball': {'type': 'sphere', 'bsdf': bsdf},
+        'sun': {'type': 'directional', 'direction': [-1, -1, -1], 'irradiance': 3.0},
+        'sky': {'type': 'constant', 'radiance': 0.3},
+    }
+
+
+def test_tiny_render(variants_all):
+    img = np.array(mi.render(mi.load_dict(tiny_scene({'type': 'fakefur', 'density': 3.0}))))
+    assert np.all(np.isfinite(img))
+    assert 0.05 < img[..., :3].mean() < 2.0
+
+
+def test_polarized_is_refused():
+    from conftest import set_variant_or_skip
+    set_variant_or_skip('llvm_ad_spectral_polarized')
+    with pytest.raises(Exception, match='polarized variants are not supported'):
+        mi.load_dict({'type': 'fakefur'})
+
+
+# -- differentiable parameters ------------------------------------------------------
+
+def test_update_without_recompile(variant_llvm_ad_rgb):
+    """A traversed parameter changes the render with no reload and no new kernel."""
+    scene = mi.load_dict(tiny_scene({'type': 'fakefur', 'density': 3.0}))
+    params = mi.traverse(scene)
+    key = 'ball.bsdf.kd.value'
+    assert key in params
+    params[key] = 0.3
+    params['ball.bsdf.hair_count'] = 50.0
+    params.update()
+    dr.eval(mi.render(scene, seed=1))
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()  # clear
+    images = []
+    for kd, n in ((0.9, 10.0), (0.1, 0.0)):
+        params[key] = kd
+        params['ball.bsdf.hair_count'] = n
+        params.update()
+        img = mi.render(scene, seed=1)
+        dr.eval(img)
+        images.append(np.array(img))
+    history = dr.kernel_history()
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    compiled = [h for h in history if h['type'] == dr.KernelType.JIT and not h['cache_hit']]
+    assert not compiled, f'{len(compiled)} kernels compiled after a parameter update'
+    assert images[0].mean() > images[1].mean()
+
+
+def test_gradients(variant_llvm_ad_rgb):
+    """dr.backward through a render gives finite, non-zero gradients."""
+    scene = mi.load_dict(tiny_scene({'type': 'fakefur', 'density': 3.0}))
+    params = mi.traverse(scene)
+    keys = ['ball.bsdf.hair_color.value', 'ball.bsdf.skin_color.value',
+            'ball.bsdf.density.value', 'ball.bsdf.exponent.value', 'ball.bsdf.kd.value',
+            'ball.bsdf.tangent']
+    for k in keys:
+        dr.enable_grad(params[k])
+    params.update()
+    img = mi.render(scene, params, seed=3, spp=8)
+    dr.backward(dr.mean(img, axis=None))
+    for k in keys:
+        g = np.array(dr.grad(params[k])).ravel()
+        assert np.all(np.isfinite(g)), k
+        assert np.any(g != 0), k
+
+
+def test_gradient_matches_finite_difference(variant_llvm_ad_rgb):
+    """d eval / d density by AD equals a central difference of the numpy twin."""
+    bsdf = mi.load_dict({'type': 'fakefur', 'density': 2.0, 'exponent': 30.0})
+    params = mi.traverse(bsdf)
+    dr.enable_grad(params['density.value'])
+    params.update()
+    rng = np.random.default_rng(12)
+    e, l = upper_dirs(rng, 64), upper_dirs(rng, 64)
+    f = bsdf.eval(mi.BSDFContext(), interaction(e), mi.Vector3f(l.T.astype(np.float32)))
+    dr.backward(dr.sum(f, axis=None))
+    g = float(dr.grad(params['density.value'])[0])
+    h = 1e-4
+    fd = (eval_fakefur(e, l, dict(DEFAULTS, density=2 + h, exponent=30.0)).sum()
+          - eval_fakefur(e, l, dict(DEFAULTS, density=2 - h, exponent=30.0)).sum()) / (2 * h)
+    assert abs(g - fd) < 1e-3 * abs(fd) + 1e-6
+
+
+# -- bad input -----------------------------------------------------------------------
+
+BAD = [
+    ({'density': -1.0}, r'"density" must be >= 0, got a value of -1'),
+    ({'hair_area': -0.1}, r'"hair_area" must be >= 0'),
+    ({'length': -1.0, 'radius_base': 0.1, 'radius_tip': 0.1}, r'"length" must be >= 0'),
+    ({'length': 1.0, 'radius_base': -0.1, 'radius_tip': 0.1}, r'"radius_base" must be >= 0'),
+    ({'length': 1.0, 'radius_base': 0.1, 'radius_tip': -0.1}, r'"radius_tip" must be >= 0'),
+    ({'exponent': -2.0}, r'"exponent" must be >= 0'),
+    ({'shadow': 1.5}, r'"shadow" must be in \[0, 1\], got a value of 1.5'),
+    ({'shadow': -0.1}, r'"shadow" must be in \[0, 1\]'),
+    ({'surface_attenuation': 2.0}, r'"surface_attenuation" must be in \[0, 1\]'),
+    ({'hair_count': 0.5}, r'"hair_count" must be 0 .* or >= 1, got 0.5'),
+    ({'hair_count': -3}, r'"hair_count" must be 0'),
+    ({'tangent_space': 'object'}, r'"tangent_space" must be one of local, world, got "object"'),
+    ({'hair_area': 0.1, 'length': 1.0}, r'either "hair_area" or "length"'),
+    ({'length': 1.0, 'radius_base': 0.1}, r'missing "radius_tip"'),
+    ({'surface_cos_min': 0.5, 'surface_cos_max': 0.2},
+     r'"surface_cos_min" \(0.5\) must be <= "surface_cos_max" \(0.2\)'),
+    ({'tangent': 2.0}, r'"tangent" must be a 3-vector'),
+    ({'density': {'type': 'checkerboard', 'color0': 1.0, 'color1': -2.0}},
+     r'"density" must be >= 0, got a texture value of -2'),
+    ({'densty': 1.0}, r'densty'),
+]
+
+
+@pytest.mark.parametrize('config,message', BAD, ids=[list(c[0])[0] + str(i)
+                                                     for i, c in enumerate(BAD)])
+def test_bad_input(variant_llvm_ad_rgb, config, message):
+    with pytest.raises(Exception, match=message):
+        mi.load_dict(dict({'type': 'fakefur'}, **config))
+
+
+def test_bad_bitmap_values(variant_llvm_ad_rgb, tmp_path):
+    img = np.full((4, 4, 1), 0.5, dtype=np.float32)
+    img[1, 2] = -0.25
+    path = str(tmp_path / 'shadow.exr')
+    mi.Bitmap(img).write(path)
+    with pytest.raises(Exception, match=r'"shadow" must be in \[0, 1\], got a texture value '
+                                        r'of -0.25'):
+        mi.load_dict({'type': 'fakefur', 'shadow': {'type': 'bitmap', 'filename': path,
+                                                    'raw': True}})
+
+
+# -- the LLVM check ---------------------------------------------------------------------
+
+def test_llvm_backend_usable():
+    """This machine's Dr.Jit finds an LLVM that runs fakefur (install libllvm19)."""
+    assert fakefur_mi.llvm_problem() is None
+
+
+def test_llvm_too_old_is_one_sentence(monkeypatch):
+    from fakefur_mi import llvm
+    monkeypatch.setattr(llvm.dr.detail, 'llvm_version', lambda: (15, 0, 7))
+    msg = llvm.llvm_problem()
+    assert 'LLVM 15.0.7' in msg and 'libllvm19' in msg and msg.count('.') <= 6
+    with pytest.raises(fakefur_mi.LLVMError, match='fakefur: Dr.Jit is using LLVM 15.0.7'):
+        llvm.check_llvm('llvm_ad_rgb')
+    llvm.check_llvm('scalar_rgb')  # scalar variants do not need LLVM
