@@ -1,0 +1,106 @@
+"""The Dachshund scenes of the case study as Python dict scenes.
+
+The same scenes as ``scenes/dachshund_*.xml``, for users who script:
+
+    import sys; sys.path.insert(0, 'scenes')
+    import mitsuba as mi; mi.set_variant('llvm_ad_rgb')
+    import fakefur_mi, dachshund
+    scene = mi.load_dict(dachshund.make_scene('fig4'))
+
+``make_scene(name, **params)`` takes the parameters that the XML scene declares
+with ``<default>`` (``density`` for all of them), as numbers or strings, and
+raises on a name the scene does not declare, as ``mi.load_file`` does.
+
+Table 1 of the case study, and how it maps to Mitsuba (README, "Lights"):
+hair area 0.15, 100 hairs, density 1.0, Kd 0.5, Ks 0.5, Kd_skin 1.0, tangent
+(1, 1, 3) (here the mesh's per-vertex hair direction instead), light position
+(1, 1, 1) and observer (1, 1, -45), ambient, diffuse and specular light 0.3,
+0.3 and 1.0.
+"""
+
+import math
+import os
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+MESH = os.path.join(HERE, 'meshes', 'dachshund.ply')
+FLOOR_Y = -4.46  # just below the paws (the mesh spans y in [-4.449, 4.449])
+
+# Colours of the case study's figures, sRGB 8-bit (hair, skin).
+FIGURES = {
+    'fig4': ((209, 146, 117), (255, 182, 193)),
+    'fig5': ((218, 165, 32), (255, 140, 0)),
+    'fig6': ((244, 164, 96), (255, 182, 193)),
+}
+
+# Table 1's light position (1, 1, 1) is read in the viewer's frame (OpenGL eye
+# space: x right, y up, z towards the viewer). The camera looks along +z with
+# world -x to its right, so that light comes from world (-1, 1, -1).
+KEY_FROM = (-1.0, 1.0, -1.0)
+AMBIENT = 0.3                  # OpenGL ambient light 0.3 -> constant radiance 0.3
+IRRADIANCE = 0.3 * math.pi     # OpenGL diffuse light 0.3 -> irradiance 0.3 pi
+
+# name -> scene settings; 'fig*' share Table 1's camera and lights.
+SCENES = {
+    **{name: dict(colors=cols, origin=(1, 1, -45), target=(0, 0, 0), fov=42.0,
+                  size=(640, 320), key_from=KEY_FROM, irradiance=IRRADIANCE,
+                  ambient=AMBIENT, floor=0.45, density=1.0)
+       for name, cols in FIGURES.items()},
+    # the head and shoulder against the sky: the silhouettes, where alpha -> 1
+    'closeup': dict(colors=FIGURES['fig4'], origin=(22.0, 5.0, -15.0), target=(9.0, 1.8, 0.0),
+                    fov=40.0, size=(640, 400), key_from=KEY_FROM, irradiance=IRRADIANCE,
+                    ambient=AMBIENT, floor=0.45, density=10.0),
+    # lit from behind and above, across the hair: the coat's forward scattering
+    # makes a rim of light along the back and the head
+    'backlit': dict(colors=FIGURES['fig4'], origin=(1, 14, -43), target=(0, 0, 0), fov=42.0,
+                    size=(640, 320), key_from=(0.0, 0.6, 1.0), irradiance=6 * IRRADIANCE,
+                    ambient=AMBIENT / 4, floor=0.1, density=10.0),
+}
+
+
+def rgb(srgb8):
+    from fakefur_mi import srgb8_to_linear
+    return {'type': 'rgb', 'value': list(srgb8_to_linear(*srgb8))}
+
+
+def fur(hair, skin, density):
+    """Table 1's fakefur, with the hair direction from the mesh."""
+    return {
+        'type': 'fakefur',
+        'hair_color': rgb(hair),
+        'skin_color': rgb(skin),
+        'kd': 0.5, 'ks': 0.5, 'kd_skin': 1.0,
+        'density': density, 'hair_area': 0.15, 'hair_count': 100,
+        'tangent': {'type': 'mesh_attribute', 'name': 'vertex_hair'},
+        'tangent_space': 'world',
+    }
+
+
+def make_scene(name, density=None):
+    """The dict scene ``name`` (fig4, fig5, fig6, closeup, backlit)."""
+    import mitsuba as mi
+    if name not in SCENES:
+        raise ValueError(f'unknown Dachshund scene "{name}"; one of {", ".join(SCENES)}')
+    s = SCENES[name]
+    density = s['density'] if density is None else float(density)
+    hair, skin = s['colors']
+    T = mi.ScalarTransform4f
+    return {
+        'type': 'scene',
+        'integrator': {'type': 'path', 'max_depth': 6},
+        'sensor': {
+            'type': 'perspective', 'fov': s['fov'],
+            'to_world': T().look_at(origin=list(s['origin']), target=list(s['target']),
+                                    up=[0, 1, 0]),
+            'sampler': {'type': 'independent', 'sample_count': 256},
+            'film': {'type': 'hdrfilm', 'width': s['size'][0], 'height': s['size'][1],
+                     'rfilter': {'type': 'gaussian'}},
+        },
+        'dog': {'type': 'ply', 'filename': MESH, 'bsdf': fur(hair, skin, density)},
+        'floor': {'type': 'rectangle',
+                  'to_world': T().translate([0, FLOOR_Y, 0]).rotate([1, 0, 0], -90).scale(500),
+                  'bsdf': {'type': 'diffuse', 'reflectance': {'type': 'rgb',
+                                                              'value': [s['floor']] * 3}}},
+        'key': {'type': 'directional', 'direction': [-c for c in s['key_from']],
+                'irradiance': {'type': 'rgb', 'value': [s['irradiance']] * 3}},
+        'ambient': {'type': 'constant', 'radiance': {'type': 'rgb', 'value': [s['ambient']] * 3}},
+    }

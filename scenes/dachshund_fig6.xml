@@ -1,0 +1,67 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!--  Figure 6 of the case study: fur sRGB (244, 164, 96), skin sRGB (255, 182, 193).
+      Table 1 of the case study: hair area 0.15, 100 hairs, Kd 0.5, Ks 0.5, Kd_skin 1.0;
+      the hair direction comes from the mesh (vertex_hair, world space).
+      Colours are the sRGB 8-bit values decoded to linear (colour-science).
+      Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
+      directional irradiance of 0.3 pi. Same scene as dachshund.make_scene('fig6'). -->
+<scene version="3.0.0">
+    <default name="density" value="1"/>
+
+    <integrator type="path">
+        <integer name="max_depth" value="6"/>
+    </integrator>
+
+    <sensor type="perspective">
+        <float name="fov" value="42"/>
+        <transform name="to_world">
+            <lookat origin="1, 1, -45" target="0, 0, 0" up="0, 1, 0"/>
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="256"/>
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="640"/>
+            <integer name="height" value="320"/>
+            <rfilter type="gaussian"/>
+        </film>
+    </sensor>
+
+    <shape type="ply" id="dog">
+        <string name="filename" value="meshes/dachshund.ply"/>
+        <bsdf type="fakefur">
+            <rgb name="hair_color" value="0.904661, 0.371238, 0.116971"/>
+            <rgb name="skin_color" value="1, 0.467784, 0.533276"/>
+            <float name="kd" value="0.5"/>
+            <float name="ks" value="0.5"/>
+            <float name="kd_skin" value="1.0"/>
+            <float name="density" value="$density"/>
+            <float name="hair_area" value="0.15"/>
+            <integer name="hair_count" value="100"/>
+            <texture type="mesh_attribute" name="tangent">
+                <string name="name" value="vertex_hair"/>
+            </texture>
+            <string name="tangent_space" value="world"/>
+        </bsdf>
+    </shape>
+
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <scale value="500"/>
+            <rotate x="1" angle="-90"/>
+            <translate y="-4.46"/>
+        </transform>
+        <bsdf type="diffuse">
+            <rgb name="reflectance" value="0.45"/>
+        </bsdf>
+    </shape>
+
+    <emitter type="directional" id="key">
+        <vector name="direction" value="1, -1, 1"/>
+        <rgb name="irradiance" value="0.942478"/>
+    </emitter>
+
+    <emitter type="constant" id="ambient">
+        <rgb name="radiance" value="0.3"/>
+    </emitter>
+</scene>

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Set up fakefur_mi on a fresh Debian/Ubuntu machine: the system LLVM that
+# Dr.Jit's LLVM backend needs, a virtual environment in .venv, the package with
+# its test extra. Idempotent; run from anywhere.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Dr.Jit 1.5 aborts with LLVM 14/15 ("Cannot select ... fminimum"); libllvm19 works.
+PY=${PYTHON:-python3}
+PKGS=""
+ls /usr/lib/*/libLLVM-19.so* /usr/lib/*/libLLVM.so.19* >/dev/null 2>&1 || PKGS="libllvm19"
+"$PY" -c "import ensurepip, venv" 2>/dev/null || PKGS="$PKGS python3-venv"
+if [ -n "$PKGS" ]; then
+    SUDO=""
+    [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $PKGS >/dev/null
+fi
+
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e '.[test]'
+echo "fakefur_mi is set up in .venv"
