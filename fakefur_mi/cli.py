@@ -217,13 +217,17 @@ def atomic_outputs(paths):
                 os.remove(tmp)
 
 
-def write_exr(path, img, meta):
+def write_exr(path, img, meta, layers=None):
+    """A linear RGB EXR with ``meta`` as fakefur_* header attributes (and extra
+    RGB ``layers``, name -> image)."""
     import numpy as np
     import OpenEXR
     header = {'compression': OpenEXR.ZIP_COMPRESSION, 'type': OpenEXR.scanlineimage}
     header.update({f'fakefur_{k}': v for k, v in meta.items()})
-    OpenEXR.File(header, {'RGB': np.ascontiguousarray(img[..., :3], dtype=np.float32)}
-                 ).write(path)
+    channels = {'RGB': np.ascontiguousarray(img[..., :3], dtype=np.float32)}
+    for name, layer in (layers or {}).items():
+        channels[f'{name}.RGB'] = np.ascontiguousarray(layer[..., :3], dtype=np.float32)
+    OpenEXR.File(header, channels).write(path)
 
 
 def read_exr(path):

@@ -13,7 +13,7 @@
         <integer name="max_depth" value="6"/>
     </integrator>
 
-    <sensor type="perspective">
+    <sensor type="perspective" id="sensor">
         <float name="fov" value="42"/>
         <transform name="to_world">
             <lookat origin="1, 14, -43" target="0, 0, 0" up="0, 1, 0"/>

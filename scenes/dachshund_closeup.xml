@@ -13,7 +13,7 @@
         <integer name="max_depth" value="6"/>
     </integrator>
 
-    <sensor type="perspective">
+    <sensor type="perspective" id="sensor">
         <float name="fov" value="40"/>
         <transform name="to_world">
             <lookat origin="22, 5, -15" target="9, 1.8, 0" up="0, 1, 0"/>

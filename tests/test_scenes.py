@@ -1,0 +1,154 @@
+"""The Dachshund mesh and the case-study scenes."""
+
+import os
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, 'scenes')
+sys.path.insert(0, SCENES)
+
+import dachshund  # noqa: E402
+import make_dachshund  # noqa: E402
+
+NAMES = list(dachshund.SCENES)
+
+
+def read_ply(path):
+    with open(path, 'rb') as f:
+        data = f.read()
+    end = data.index(b'end_header\n') + len(b'end_header\n')
+    header = data[:end].decode('ascii').splitlines()
+    nv = int(next(h for h in header if h.startswith('element vertex')).split()[-1])
+    nf = int(next(h for h in header if h.startswith('element face')).split()[-1])
+    props = [h.split()[-1] for h in header if h.startswith('property float')]
+    v = np.frombuffer(data, '<f4', nv * len(props), end).reshape(nv, len(props))
+    f = np.frombuffer(data, dtype=[('n', 'u1'), ('i', '<i4', 3)], count=nf,
+                      offset=end + v.nbytes)
+    return dict(zip(props, v.T)), f['i'].astype(np.int64)
+
+
+@pytest.fixture(scope='module')
+def mesh():
+    return read_ply(os.path.join(SCENES, 'meshes', 'dachshund.ply'))
+
+
+def test_mesh_reproduces_exactly(tmp_path):
+    """scenes/make_dachshund.py rebuilds the committed PLY and OBJ byte for byte."""
+    v, n, uv, hair, f = make_dachshund.build()
+    make_dachshund.write_ply(tmp_path / 'd.ply', v, n, uv, hair, f)
+    make_dachshund.write_obj(tmp_path / 'd.obj', v, n, uv, f)
+    for ext in ('ply', 'obj'):
+        committed = open(os.path.join(SCENES, 'meshes', f'dachshund.{ext}'), 'rb').read()
+        assert (tmp_path / f'd.{ext}').read_bytes() == committed, ext
+
+
+def test_mesh_is_closed_and_oriented(mesh):
+    p, f = mesh
+    assert 20000 <= len(f) <= 80000
+    directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    # watertight and consistently wound: each directed edge once, its twin once
+    keys = directed[:, 0] * (1 << 32) + directed[:, 1]
+    twins = directed[:, 1] * (1 << 32) + directed[:, 0]
+    assert len(np.unique(keys)) == len(keys)
+    assert np.all(np.isin(twins, keys))
+    nv, ne = len(p['x']), len(keys) // 2
+    assert nv - ne + len(f) == 2  # one closed surface of genus 0
+    pos = np.stack([p['x'], p['y'], p['z']], 1)
+    a, b, c = pos[f[:, 0]], pos[f[:, 1]], pos[f[:, 2]]
+    assert np.sum(a * np.cross(b, c)) / 6 > 0  # outward normals enclose a positive volume
+
+
+def test_mesh_is_a_dachshund(mesh):
+    """Long and low, with short legs, and centred as the scenes expect."""
+    p, _ = mesh
+    size = np.array([np.ptp(p['x']), np.ptp(p['y']), np.ptp(p['z'])])
+    assert size[0] > 2.8 * size[1] and size[1] > 1.5 * size[2]
+    assert np.allclose([p['x'].min() + p['x'].max(), p['y'].min() + p['y'].max()], 0,
+                       atol=1e-3)
+    assert p['y'].min() > dachshund.FLOOR_Y
+    # the legs: below the belly, the body is four narrow columns
+    low = p['y'] < p['y'].min() + 0.15 * size[1]
+    xs = np.sort(p['x'][low])
+    gaps = np.diff(xs)
+    assert np.sum(gaps > 0.15 * size[0]) == 1  # front and back pairs, far apart
+    # the nose is the frontmost point, at head height
+    nose = np.argmax(p['x'])
+    assert p['y'][nose] > 0.0
+
+
+def test_normals_uvs_hair(mesh):
+    p, _ = mesh
+    n = np.stack([p['nx'], p['ny'], p['nz']], 1)
+    h = np.stack([p['hair_x'], p['hair_y'], p['hair_z']], 1)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-4)
+    assert np.allclose(np.linalg.norm(h, axis=1), 1, atol=1e-4)
+    assert p['u'].min() >= 0 and p['u'].max() <= 1 and p['v'].min() >= 0 and p['v'].max() <= 1
+    lift = np.degrees(np.arcsin(np.clip(np.sum(n * h, axis=1), -1, 1)))
+    expected = np.degrees(np.arctan(make_dachshund.HAIR_LIFT))
+    assert np.allclose(lift, expected, atol=0.5)  # out of the skin, at the set angle
+
+
+def test_hair_flows_like_a_coat(mesh):
+    p, _ = mesh
+    x, y = p['x'], p['y']
+    n_y = p['ny']
+    h = np.stack([p['hair_x'], p['hair_y'], p['hair_z']], 1)
+    back = (np.abs(x) < 6) & (n_y > 0.95)
+    assert np.mean(h[back, 0] < -0.8) > 0.95  # along the back, to the tail
+    flank = (np.abs(x) < 6) & (np.abs(p['nz']) > 0.95)
+    assert np.mean((h[flank, 0] < -0.2) & (h[flank, 1] < -0.2)) > 0.9  # back and down
+    legs = (y < y.min() + 0.2 * np.ptp(y)) & (np.abs(n_y) < 0.5)  # the legs' sides
+    assert np.mean(h[legs, 1] < -0.5) > 0.9  # down the legs
+    head_top = (x > 9.5) & (x < 11.5) & (n_y > 0.9)
+    assert head_top.sum() > 10 and np.mean(h[head_top, 0] < -0.7) > 0.9  # nose -> back
+    ear = (x > 8) & (x < 11) & (np.abs(p['z']) > 1.55) & (y < 1.0) & (y > -1.0)
+    assert ear.sum() > 10 and np.mean(h[ear, 1] < -0.5) > 0.8  # down the ears
+
+
+@pytest.mark.parametrize('name', NAMES)
+def test_xml_and_python_scenes_agree(variant_llvm_ad_rgb, name):
+    """scenes/NAME.xml and scenes/NAME.py are the same scene, parameter by parameter."""
+    import importlib.util
+    import mitsuba as mi
+    xml = mi.traverse(mi.load_file(os.path.join(SCENES, f'dachshund_{name}.xml')))
+    spec = importlib.util.spec_from_file_location('s', os.path.join(SCENES,
+                                                                   f'dachshund_{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    py = mi.traverse(mi.load_dict(module.make_scene()))
+    keys = [k for k in xml.keys() if not k.startswith('object_')]
+    assert set(keys) == set(k for k in py.keys() if not k.startswith('object_'))
+    assert len(keys) > 30
+    for k in keys:
+        a, b = xml[k], py[k]
+        if hasattr(a, 'matrix'):
+            a, b = a.matrix, b.matrix
+        a, b = np.array(a, dtype=np.float64), np.array(b, dtype=np.float64)
+        assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(a).max())), k
+
+
+def test_table1_parameters(variant_llvm_ad_rgb):
+    """The figure scenes carry Table 1 and the figures' colours (sRGB decoded)."""
+    import colour
+    import mitsuba as mi
+    for fig, (hair, skin) in dachshund.FIGURES.items():
+        p = mi.traverse(mi.load_file(os.path.join(SCENES, f'dachshund_{fig}.xml')))
+        for k, v in (('kd', 0.5), ('ks', 0.5), ('kd_skin', 1.0), ('density', 1.0),
+                     ('hair_area', 0.15)):
+            assert abs(p[f'dog.bsdf.{k}.value'][0] - v) < 1e-6, k
+        assert p['dog.bsdf.hair_count'][0] == 100
+        for k, c in (('hair_color', hair), ('skin_color', skin)):
+            lin = colour.cctf_decoding(np.array(c) / 255, function='sRGB')
+            assert np.allclose(np.array(p[f'dog.bsdf.{k}.value']).ravel(), lin, atol=1e-5)
+        m = np.array(p['sensor.to_world'].matrix).reshape(4, 4)
+        assert np.allclose(m[:3, 3], [1, 1, -45], atol=1e-4)
+
+
+def test_python_scene_rejects_unknown_parameter():
+    with pytest.raises(TypeError):
+        dachshund.make_scene('fig4', densty=2)
+    with pytest.raises(ValueError, match='unknown Dachshund scene'):
+        dachshund.make_scene('fig7')
