@@ -17,8 +17,10 @@ import importlib.util
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 
 SCENES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'scenes')
@@ -440,8 +442,21 @@ def build_parser():
     return ap
 
 
+_interrupted = False
+
+
+def _on_sigint(signum, frame):
+    # Mitsuba's own handler cancels a render and re-raises the signal to this one;
+    # the render may then fail with a wrapped error: the flag says why.
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _on_sigint)
     if getattr(args, 'spp', None) is not None and args.spp < 1:
         print(f'fakefur: error: --spp must be >= 1, got {args.spp}', file=sys.stderr)
         return 2
@@ -454,6 +469,9 @@ def main(argv=None):
         print('\nfakefur: interrupted; no output written', file=sys.stderr)
         return 130
     except Exception as e:  # an unexpected failure: still one line, no traceback
+        if _interrupted:
+            print('\nfakefur: interrupted; no output written', file=sys.stderr)
+            return 130
         print(f'fakefur: error: {mitsuba_message(e)}', file=sys.stderr)
         return 1
 
