@@ -7,6 +7,9 @@ class, built when that variant becomes active.
 import mitsuba as mi
 
 from .bsdfs.fakefur import make_fakefur_class
+from .bsdfs.strand import make_strand_class
+
+PLUGINS = {'fakefur': make_fakefur_class, 'fakefur_strand': make_strand_class}
 
 _callback_installed = False
 _classes = {}
@@ -22,13 +25,14 @@ def register_variant():
     variant = mi.variant()
     if variant is None:
         return
-    if 'polarized' in variant:
-        mi.register_bsdf('fakefur', _polarized_factory)
-        return
-    if variant not in _classes:
-        _classes[variant] = make_fakefur_class(mi)
-    cls = _classes[variant]
-    mi.register_bsdf('fakefur', lambda props: cls(props))
+    for name, make in PLUGINS.items():
+        if 'polarized' in variant:
+            mi.register_bsdf(name, _polarized_factory)
+            continue
+        if (variant, name) not in _classes:
+            _classes[(variant, name)] = make(mi)
+        cls = _classes[(variant, name)]
+        mi.register_bsdf(name, lambda props, cls=cls: cls(props))
 
 
 def _on_variant_change(old, new):
@@ -48,7 +52,7 @@ def register():
     register_variant()
 
 
-def fakefur_class():
-    """The fakefur BSDF class of the active variant."""
+def fakefur_class(name='fakefur'):
+    """The class of plugin ``name`` (fakefur, fakefur_strand) in the active variant."""
     register_variant()
-    return _classes[mi.variant()]
+    return _classes[(mi.variant(), name)]

@@ -80,3 +80,23 @@ def eval_fakefur(e, l, prm, components=(True, True)):
         out += a_e[:, None] * shadow * psi_hair_s
     front = (e[:, 2] > 0) & (l[:, 2] > 0)
     return np.where(front[:, None], out, 0.0)
+
+
+def eval_strand(e, l, t, prm):
+    """fakefur_strand's eval: f_dir (psi_d + psi_s) of the reference hair with the
+    strand's own tangent t, on the whole sphere (no f_surface, no shadows)."""
+    t = np.asarray(t, dtype=np.float64)
+    t = t / np.linalg.norm(t)
+    c_tl, c_te = _dot(t, l), _dot(t, e)
+    s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
+    s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        kappa = (_dot(l, e) - c_tl * c_te) / (s_tl * s_te)
+    kappa = np.where(s_tl * s_te > 1e-12, kappa, 0.0)
+    fdir = (1 + kappa) / 2 * prm['reflect'] + (1 - kappa) / 2 * prm['transmit']
+    ch, cp, p = np.asarray(prm['hair_color']), np.asarray(prm['specular_color']), prm['exponent']
+    cone = -c_tl * c_te + s_tl * s_te
+    lobe = np.where(cone > 0, np.maximum(cone, 0) ** p, 0.0)
+    psi = (prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
+           + prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * beta_integral(p)))[:, None])
+    return fdir[:, None] * psi

@@ -1,0 +1,365 @@
+"""Fake fur against real fur: error against render time, and where fake fur breaks down.
+
+For a furred sphere and the Dachshund, explicit strands are grown from the same
+parameters as the fakefur coat (fakefur_mi.strands) and shaded with fakefur's
+reference hair (``fakefur_strand``). A converged strand render is the reference.
+Fake fur and strands are rendered at increasing spp; for each the script records
+wall time, relative MSE, mean CIEDE2000 and mean FLIP over the furred object's
+pixels. Fake fur converges to its own image, so its error stops at a floor; the
+script reports the time fake fur needs to come within 10 % of that floor and the
+time the strands need to reach the floor, by log-log interpolation.
+
+Two sweeps on the sphere (converged images both sides) show where fake fur stops
+being a stand-in: the coat's density (D A_h) and the camera distance (hairs per
+pixel).
+
+Writes benchmarks/results/speed_vs_error.md and .png (and sweeps.png).
+
+    .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--variant llvm_ad_rgb]
+"""
+
+import argparse
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+OUT = os.path.join(HERE, 'results')
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, 'scenes'))
+
+FIG4_HAIR = (0.637597, 0.287441, 0.177888)
+FIG4_SKIN = (1.0, 0.467784, 0.533276)
+
+
+def fur_bsdf(density, length, rb, rt, tangent, world):
+    b = {'type': 'fakefur', 'density': density, 'length': length, 'radius_base': rb,
+         'radius_tip': rt, 'hair_count': 0,
+         'hair_color': {'type': 'rgb', 'value': list(FIG4_HAIR)},
+         'skin_color': {'type': 'rgb', 'value': list(FIG4_SKIN)}}
+    if world:
+        b.update(tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'}, tangent_space='world')
+    else:
+        b['tangent'] = list(tangent)
+    return b
+
+
+def sphere_case(mi, density, distance=4.5, res=(256, 256), coat=None):
+    coat = coat or dict(length=0.08, rb=1e-4, rt=5e-5)
+    bsdf = fur_bsdf(density, coat['length'], coat['rb'], coat['rt'], (1, 1, 3), False)
+    scene = {
+        'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 2},
+        # seen from -y, up +z: Mitsuba's sphere has its poles (where its frame
+        # degenerates, dp/du = 0) at +-z, so the view centre is on the equator
+        'sensor': {'type': 'perspective', 'fov': 30,
+                   'to_world': mi.ScalarTransform4f().look_at(
+                       origin=[0, -distance, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                   'film': {'type': 'hdrfilm', 'width': res[0], 'height': res[1]},
+                   'sampler': {'type': 'independent', 'sample_count': 16}},
+        'ball': {'type': 'sphere', 'bsdf': bsdf},
+        'key': {'type': 'directional', 'direction': [1.0, -1.0, -1.0],  # from the viewer's
+                'irradiance': 0.3 * math.pi},                          # upper right
+        'ambient': {'type': 'constant', 'radiance': 0.3},
+    }
+    return {'name': 'sphere', 'scene': scene, 'key': 'ball', 'coat': coat,
+            'density': density, 'tangent': (1, 1, 3)}
+
+
+def dachshund_case(mi, density=2740.0, res=(320, 160)):
+    import dachshund
+    coat = dict(length=0.3, rb=4e-4, rt=2e-4)
+    scene = dachshund.make_scene('fig4')
+    scene['dog']['bsdf'] = fur_bsdf(density, coat['length'], coat['rb'], coat['rt'], None,
+                                    True)
+    scene['sensor']['film']['width'], scene['sensor']['film']['height'] = res
+    scene['integrator'] = {'type': 'path', 'max_depth': 2}  # single scattering, as fake fur
+    return {'name': 'dachshund', 'scene': scene, 'key': 'dog', 'coat': coat,
+            'density': density, 'tangent': None}
+
+
+def hairs_per_pixel(mi, case, scene):
+    """Roots per pixel footprint, at the image centre, for a surface facing the camera."""
+    sensor = scene.sensors()[0]
+    params = mi.traverse(sensor)
+    width = params['film.size'][0]
+    fov = math.radians(params['x_fov'][0] if hasattr(params['x_fov'], '__getitem__')
+                       else params['x_fov'])
+    m = np.array(params['to_world'].matrix).reshape(4, 4)
+    origin = m[:3, 3]
+    dist = np.linalg.norm(origin) if case['name'] == 'sphere' else 45.0
+    dist -= 1.0 if case['name'] == 'sphere' else 2.4
+    px = 2 * dist * math.tan(fov / 2) / width
+    return case['density'] * px * px
+
+
+def grow(mi, case, workdir, seed=0):
+    from fakefur_mi import strands as S
+    scene = case['scene']
+    shape = dict(scene[case['key']])
+    shape.pop('bsdf')
+    mesh = mi.load_dict(shape)
+    c = case['coat']
+    if case['tangent'] is None:
+        st = S.grow(mesh, case['density'], c['length'], c['rb'], c['rt'], seed=seed)
+    else:
+        st = S.grow(mesh, case['density'], c['length'], c['rb'], c['rt'], seed=seed,
+                    tangent=case['tangent'])
+    curve = os.path.join(workdir, f'{case["name"]}_strands.txt')
+    tang = os.path.join(workdir, f'{case["name"]}_tangents.npy')
+    t0 = time.perf_counter()
+    S.write(st, curve, tang)
+    return st, S.strand_scene(scene, case['key'], curve, tang), time.perf_counter() - t0
+
+
+def object_mask(mi, scene_dict, key, dilate=2):
+    """Pixels whose centre sees the furred object, dilated by ``dilate`` pixels to take
+    in the coat's edge (or eroded, for ``dilate`` < 0: the interior)."""
+    d = {'type': 'scene', 'sensor': scene_dict['sensor'],
+         key: dict(scene_dict[key], bsdf={'type': 'diffuse'})}
+    s = mi.load_dict(d)
+    sensor = s.sensors()[0]
+    w, h = mi.traverse(sensor)['film.size']
+    ys, xs = np.mgrid[0:h, 0:w]
+    uv = mi.Point2f(((xs.ravel() + 0.5) / w).astype(np.float32),
+                    ((ys.ravel() + 0.5) / h).astype(np.float32))
+    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    m = np.array(s.ray_intersect(ray).is_valid()).reshape(h, w)
+    grow_, op = (dilate, np.logical_or) if dilate >= 0 else (-dilate, np.logical_and)
+    for _ in range(grow_):
+        m = op.reduce([m, np.roll(m, 1, 0), np.roll(m, -1, 0), np.roll(m, 1, 1),
+                       np.roll(m, -1, 1)])
+    return m
+
+
+def timed_render(mi, scene, spp, seed):
+    import drjit as dr
+    t0 = time.perf_counter()
+    img = mi.render(scene, spp=spp, seed=seed)
+    dr.eval(img)
+    img = np.array(img, dtype=np.float64)[..., :3]
+    return img, time.perf_counter() - t0
+
+
+def errors(img, ref, mask):
+    from fakefur_mi import metrics
+    return {'rel_mse': metrics.rel_mse(img, ref, mask), 'ciede2000': metrics.ciede2000(
+        img, ref, mask), 'flip': metrics.flip(img, ref, mask)}
+
+
+def time_to_reach(times, errs, target):
+    """Interpolated (log-log) time at which a decreasing error curve reaches target."""
+    t, e = np.asarray(times), np.asarray(errs)
+    below = np.nonzero(e <= target)[0]
+    if len(below) == 0:
+        # extrapolate with the slope of the last two points
+        k = math.log(e[-1] / e[-2]) / math.log(t[-1] / t[-2])
+        if k >= 0:
+            return float('inf'), True
+        return float(t[-1] * (target / e[-1]) ** (1 / k)), True
+    i = below[0]
+    if i == 0:
+        return float(t[0]), False
+    k = math.log(e[i] / e[i - 1]) / math.log(t[i] / t[i - 1])
+    return float(t[i - 1] * (target / e[i - 1]) ** (1 / k)), False
+
+
+def run_case(mi, case, spps, ref_spp, workdir, repeats):
+    scene_fake = mi.load_dict(case['scene'])
+    st, strand_dict, write_s = grow(mi, case, workdir)
+    t0 = time.perf_counter()
+    scene_real = mi.load_dict(strand_dict)
+    load_s = time.perf_counter() - t0
+    mask = object_mask(mi, case['scene'], case['key'])
+    hpp = hairs_per_pixel(mi, case, scene_fake)
+    for s in (scene_fake, scene_real):  # compile the kernels
+        timed_render(mi, s, 1, 0)
+    ref, ref_s = timed_render(mi, scene_real, ref_spp, 10 ** 6)
+    rows = []
+    for method, scene in (('fake fur', scene_fake), ('strands', scene_real)):
+        for spp in spps:
+            runs = [timed_render(mi, scene, spp, 1000 * spp + k) for k in range(repeats)]
+            t = float(np.median([r[1] for r in runs]))
+            e = errors(runs[0][0], ref, mask)
+            rows.append(dict(method=method, spp=spp, time=t, **e))
+    fake_conv, fake_conv_s = timed_render(mi, scene_fake, max(spps) * 4, 7)
+    floor = errors(fake_conv, ref, mask)
+    inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
+    floor_inner = errors(fake_conv, ref, inner)
+    info = dict(strands=len(st), grow_s=st.seconds, write_s=write_s, load_s=load_s,
+                ref_spp=ref_spp, ref_s=ref_s, hairs_per_pixel=hpp,
+                d_ah=case['density'] * st.hair_area, fake_conv_spp=max(spps) * 4,
+                floor=floor, floor_inner=floor_inner, mask_px=int(mask.sum()),
+                inner_px=int(inner.sum()))
+    fake = [r for r in rows if r['method'] == 'fake fur']
+    real = [r for r in rows if r['method'] == 'strands']
+    summary = {}
+    for metric in ('ciede2000', 'rel_mse'):
+        f = floor[metric]
+        fe = [r[metric] for r in fake]
+        i = next((k for k, v in enumerate(fe) if v <= 1.1 * f), None)
+        t_fake = fake[i]['time'] if i is not None else float('nan')
+        t_real, extrapolated = time_to_reach([r['time'] for r in real],
+                                             [r[metric] for r in real], f)
+        summary[metric] = dict(floor=f, t_fake=t_fake, t_real=t_real,
+                               extrapolated=extrapolated, ratio=t_real / t_fake)
+    images = {'reference': ref, 'fake': fake_conv}
+    return rows, info, summary, images
+
+
+def sweep(mi, spp_fake, spp_real, workdir, quick):
+    """Converged fake fur against converged strands on the sphere."""
+    out = []
+    base = 41700.0
+    densities = (0.25, 1.0, 4.0) if quick else (0.2, 0.5, 1.0, 2.0, 4.0)
+    for k in densities:
+        case = sphere_case(mi, base * k, res=(128, 128))
+        out.append(('density', k, sweep_point(mi, case, spp_fake, spp_real, workdir)))
+    distances = (4.5, 1.6, 1.12) if quick else (4.5, 2.5, 1.6, 1.25, 1.12)
+    for dist in distances:
+        case = sphere_case(mi, base, distance=dist, res=(128, 128))
+        out.append(('distance', dist, sweep_point(mi, case, spp_fake, spp_real, workdir)))
+    return out
+
+
+def sweep_point(mi, case, spp_fake, spp_real, workdir):
+    scene_fake = mi.load_dict(case['scene'])
+    st, strand_dict, _ = grow(mi, case, workdir)
+    scene_real = mi.load_dict(strand_dict)
+    mask = object_mask(mi, case['scene'], case['key'])
+    ref, _ = timed_render(mi, scene_real, spp_real, 3)
+    img, _ = timed_render(mi, scene_fake, spp_fake, 4)
+    e = errors(img, ref, mask)
+    e.update(hairs_per_pixel=hairs_per_pixel(mi, case, scene_fake),
+             d_ah=case['density'] * st.hair_area, strands=len(st))
+    return e
+
+
+def plot(results, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2))
+    axes = np.atleast_1d(axes)
+    for ax, (name, (rows, info, summary, _)) in zip(axes, results.items()):
+        for method, style in (('fake fur', 'o-'), ('strands', 's-')):
+            r = [x for x in rows if x['method'] == method]
+            ax.loglog([x['time'] for x in r], [x['ciede2000'] for x in r], style, label=method)
+            for x in r:
+                ax.annotate(str(x['spp']), (x['time'], x['ciede2000']), fontsize=7,
+                            xytext=(3, 3), textcoords='offset points')
+        ax.axhline(info['floor']['ciede2000'], color='C0', ls='--', lw=1,
+                   label=f'fake fur floor ({info["fake_conv_spp"]} spp)')
+        ax.set_xlabel('render time [s]')
+        ax.set_ylabel('mean CIEDE2000 vs converged strands')
+        ax.set_title(f'{name}: {info["strands"]:,} strands, '
+                     f'{info["hairs_per_pixel"]:.1f} hairs/pixel')
+        ax.grid(True, which='both', alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def plot_sweeps(points, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, kind, xlabel in ((axes[0], 'density', 'coat density D A_h'),
+                             (axes[1], 'distance', 'hairs per pixel')):
+        pts = [p for p in points if p[0] == kind]
+        x = [p[2]['d_ah'] if kind == 'density' else p[2]['hairs_per_pixel'] for p in pts]
+        ax.semilogx(x, [p[2]['ciede2000'] for p in pts], 'o-')
+        ax.axhline(2.0, color='gray', ls='--', lw=1, label='2 CIEDE2000')
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel('mean CIEDE2000, converged fake vs strands')
+        ax.grid(True, which='both', alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title('sphere: coat density')
+    axes[1].set_title('sphere: camera distance')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def fmt(x, digits=4):
+    return '-' if x is None else f'{x:.{digits}g}'
+
+
+def report(results, sweeps, machine, path):
+    lines = [f'# Fake fur against real fur: speed and error', '',
+             f'Machine: {machine}. Generated by `benchmarks/speed_vs_error.py`.', '']
+    for name, (rows, info, summary, _) in results.items():
+        lines += [f'## {name}', '',
+                  f'{info["strands"]:,} strands (D A_h = {info["d_ah"]:.2f}, '
+                  f'{info["hairs_per_pixel"]:.1f} hairs per pixel), grown in '
+                  f'{info["grow_s"]:.2f} s, written in {info["write_s"]:.1f} s, loaded in '
+                  f'{info["load_s"]:.1f} s. Reference: strands at {info["ref_spp"]} spp, '
+                  f'{info["ref_s"]:.1f} s. Errors over {info["mask_px"]:,} pixels of the '
+                  f'object.', '',
+                  '| method | spp | time [s] | rel. MSE | mean CIEDE2000 | mean FLIP |',
+                  '|---|---:|---:|---:|---:|---:|']
+        for r in rows:
+            lines.append(f'| {r["method"]} | {r["spp"]} | {r["time"]:.3f} | '
+                         f'{fmt(r["rel_mse"])} | {fmt(r["ciede2000"])} | {fmt(r["flip"])} |')
+        f, fi = info['floor'], info['floor_inner']
+        lines += ['', f'Fake fur floor ({info["fake_conv_spp"]} spp): rel. MSE '
+                  f'{fmt(f["rel_mse"])}, CIEDE2000 {fmt(f["ciede2000"])}, FLIP {fmt(f["flip"])}; '
+                  f'away from the silhouette ({info["inner_px"]:,} pixels, the object eroded '
+                  f'by 3): rel. MSE {fmt(fi["rel_mse"])}, CIEDE2000 {fmt(fi["ciede2000"])}, '
+                  f'FLIP {fmt(fi["flip"])}.', '']
+        for metric, s in summary.items():
+            lines.append(f'- {metric}: fake fur within 10 % of its floor in {s["t_fake"]:.3f} s; '
+                         f'strands reach that floor in {s["t_real"]:.3f} s'
+                         f'{" (extrapolated)" if s["extrapolated"] else ""}: '
+                         f'**{s["ratio"]:.0f}x**.')
+        lines.append('')
+    lines += ['## Where fake fur stops being a stand-in (sphere, converged images)', '',
+              '| sweep | value | D A_h | hairs/pixel | strands | rel. MSE | CIEDE2000 | FLIP |',
+              '|---|---:|---:|---:|---:|---:|---:|---:|']
+    for kind, v, e in sweeps:
+        lines.append(f'| {kind} | {v:g} | {e["d_ah"]:.2f} | {e["hairs_per_pixel"]:.2f} | '
+                     f'{e["strands"]:,} | {fmt(e["rel_mse"])} | {fmt(e["ciede2000"])} | '
+                     f'{fmt(e["flip"])} |')
+    with open(path, 'w') as fh:
+        fh.write('\n'.join(lines) + '\n')
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--variant', default=None)
+    ap.add_argument('--quick', action='store_true', help='smaller, for a smoke run')
+    args = ap.parse_args()
+    import mitsuba as mi
+    from fakefur_mi.cli import set_variant, tonemap, write_png
+    variant = set_variant(args.variant)
+    os.makedirs(OUT, exist_ok=True)
+    workdir = os.path.join(OUT, 'strands')
+    os.makedirs(workdir, exist_ok=True)
+    spps = [1, 2, 4, 8, 16, 32, 64] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128, 256]
+    ref_spp = 1024 if args.quick else 8192
+    machine = (f'{platform.machine()} {os.cpu_count()} cores, {platform.system()}, '
+               f'Mitsuba {mi.__version__} {variant}')
+    cases = {'sphere': sphere_case(mi, 41700.0), 'dachshund': dachshund_case(mi)}
+    results = {}
+    for name, case in cases.items():
+        print(f'{name}: ...', file=sys.stderr)
+        results[name] = run_case(mi, case, spps, ref_spp, workdir, repeats=3)
+        imgs = results[name][3]
+        write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
+        write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake']))
+    points = sweep(mi, 256, 256 if args.quick else 2048, workdir, args.quick)
+    plot(results, os.path.join(OUT, 'speed_vs_error.png'))
+    plot_sweeps(points, os.path.join(OUT, 'sweeps.png'))
+    report(results, points, machine, os.path.join(OUT, 'speed_vs_error.md'))
+    for f in os.listdir(workdir):
+        os.remove(os.path.join(workdir, f))
+    os.rmdir(workdir)
+    print(open(os.path.join(OUT, 'speed_vs_error.md')).read())
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,168 @@
+"""
+.. _bsdf-fakefur_strand:
+
+Fake fur's reference hair on explicit strands (:monosp:`fakefur_strand`)
+------------------------------------------------------------------------
+
+.. pluginparameters::
+
+ * - hair_color
+   - |spectrum| or |texture|
+   - C_h, colour of the hair. (Default: sRGB (209, 146, 117), decoded to linear)
+   - |exposed|, |differentiable|
+ * - specular_color
+   - |spectrum| or |texture|
+   - C_p, colour of the highlight. (Default: 1.0)
+   - |exposed|, |differentiable|
+ * - kd, ks, exponent
+   - |float| or |texture|
+   - K_d, K_s, p: as in ``fakefur``. (Default: 0.5, 0.5, 20)
+   - |exposed|, |differentiable|
+ * - reflect, transmit
+   - |float| or |texture|
+   - rho_r, rho_t: as in ``fakefur``. (Default: 1.0, 1.0)
+   - |exposed|, |differentiable|
+ * - tangents
+   - |string|
+   - A ``.npy`` file of float32 (N, 3) world-space hair directions, one per curve
+     segment of the shape (index = ``si.prim_index``), as ``fakefur_mi.strands`` writes.
+
+The per-hair reflectance of ``fakefur``'s reference hair, psi = f_dir (psi_d +
+psi_s) of MODEL.md, on explicit ``linearcurve`` strands, each shaded with its
+own tangent. A strand is a thin fibre: it scatters into the whole sphere with
+no cosine of the curve's normal (Kajiya-Kay's sin(T, L) plays that part) and no
+f_surface; coverage and hair-on-hair and hair-on-skin shadows then come from the
+geometry, so that a strand render differs from a ``fakefur`` one only by
+geometry versus statistics. (Mitsuba's curves do not occlude rays that start
+inside them, so a strand does not shadow itself.) Samples the sphere uniformly.
+
+.. tabs::
+
+    .. code-tab:: xml
+
+        <shape type="linearcurve">
+            <string name="filename" value="strands.txt"/>
+            <bsdf type="fakefur_strand">
+                <string name="tangents" value="strands_tangents.npy"/>
+                <float name="kd" value="0.5"/>
+            </bsdf>
+        </shape>
+
+    .. code-tab:: python
+
+        'type': 'linearcurve', 'filename': 'strands.txt',
+        'bsdf': {'type': 'fakefur_strand', 'tangents': 'strands_tangents.npy', 'kd': 0.5}
+"""
+
+import math
+import os
+
+import drjit as dr
+
+from .. import model
+from ..params import COLOR_PARAMS, FLOAT_PARAMS, FakeFurError, check_range, srgb8_to_linear
+
+STRAND_FLOATS = ('kd', 'ks', 'exponent', 'reflect', 'transmit')
+
+
+def make_strand_class(mi):
+    """Build the ``fakefur_strand`` BSDF class for the active Mitsuba variant."""
+    from .fakefur import texture_range
+
+    class FakeFurStrand(mi.BSDF):
+        FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
+                         | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide)
+        FLAGS_GLOSSY = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission
+                        | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide)
+
+        def __init__(self, props):
+            import numpy as np
+            mi.BSDF.__init__(self, props)
+            self.m_textures = {}
+            for name in ('hair_color', 'specular_color'):
+                default = COLOR_PARAMS[name]
+                if name in props:
+                    self.m_textures[name] = props.get_texture(name)
+                elif isinstance(default, tuple):
+                    self.m_textures[name] = mi.load_dict(
+                        {'type': 'srgb', 'color': srgb8_to_linear(*default)})
+                else:
+                    self.m_textures[name] = props.get_texture(name, default)
+            for name in STRAND_FLOATS:
+                default, lo, hi = FLOAT_PARAMS[name]
+                tex = props.get_texture(name, default)
+                self.m_textures[name] = tex
+                rng = texture_range(mi, tex)
+                if rng is not None:
+                    check_range(name, lo, hi, rng[0], rng[1])
+            if 'tangents' not in props:
+                raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
+                                   'hair directions) is required')
+            path = props.get('tangents')
+            if not os.path.isfile(path):
+                raise FakeFurError(f'fakefur_strand: tangents file "{path}" does not exist')
+            t = np.load(path).astype(np.float32)
+            if t.ndim != 2 or t.shape[1] != 3:
+                raise FakeFurError(f'fakefur_strand: tangents file "{path}" must hold an '
+                                   f'(N, 3) array, got shape {t.shape}')
+            self.m_tangents = mi.Float(t.ravel())
+            self.m_count = len(t)
+            self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
+            self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+
+        def traverse(self, callback):
+            for name, tex in self.m_textures.items():
+                callback.put(name, tex, mi.ParamFlags.Differentiable)
+
+        def parameters_changed(self, keys=[]):
+            pass
+
+        def _lobes(self, ctx, si, wo, active):
+            tx = self.m_textures
+            t_world = dr.gather(mi.Vector3f, self.m_tangents, si.prim_index, active)
+            t = model.reference_tangent(si.to_local(t_world))
+            e, l = si.wi, wo
+            if ctx.mode == mi.TransportMode.Importance:
+                e, l = l, e
+            geo = model.HairGeometry(t, l, e)
+            fdir = model.f_dir(geo.kappa, tx['reflect'].eval_1(si, active),
+                               tx['transmit'].eval_1(si, active))
+            diffuse = model.psi_diffuse(tx['kd'].eval_1(si, active),
+                                        tx['hair_color'].eval(si, active), geo.s_tl) * fdir
+            glossy = model.psi_specular(tx['ks'].eval_1(si, active),
+                                        tx['specular_color'].eval(si, active), geo.cone,
+                                        tx['exponent'].eval_1(si, active)) * fdir
+            return diffuse, glossy
+
+        def eval(self, ctx, si, wo, active=True):
+            diffuse, glossy = self._lobes(ctx, si, wo, active)
+            value = dr.zeros(mi.UnpolarizedSpectrum)
+            if ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0):
+                value += diffuse
+            if ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1):
+                value += glossy
+            return dr.select(active, value, 0.0)
+
+        def pdf(self, ctx, si, wo, active=True):
+            return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = mi.warp.square_to_uniform_sphere(sample2)
+            bs.pdf = self.pdf(ctx, si, bs.wo, active)
+            bs.eta = 1.0
+            bs.sampled_component = mi.UInt32(0)
+            bs.sampled_type = dr.select(bs.wo.z >= 0,
+                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
+                                        mi.UInt32(+mi.BSDFFlags.DiffuseTransmission))
+            value = self.eval(ctx, si, bs.wo, active)
+            return bs, dr.select(active, value * (4.0 * math.pi), 0.0)
+
+        def to_string(self):
+            return (f'FakeFurStrand[strands = {self.m_count}, '
+                    + ', '.join(f'{k} = {v}' for k, v in self.m_textures.items()) + ']')
+
+    return FakeFurStrand

@@ -1,0 +1,169 @@
+"""Explicit strands from fakefur's parameters: real fur to hold fake fur against.
+
+``grow`` plants hairs on any Mitsuba mesh: roots drawn uniformly by area with
+the mesh's own ``sample_position``, ``density`` per unit area, each a straight
+tapered strand from ``radius_base`` to ``radius_tip`` along the hair direction
+at its root (the mesh attribute ``vertex_hair``, world space, or one constant
+direction in the mesh's local shading frame) for ``length``. ``write`` stores
+them as a Mitsuba ``linearcurve`` file and their directions as a ``.npy`` file
+for the ``fakefur_strand`` BSDF; ``strand_scene`` turns a fakefur dict scene
+into the same scene with strands over a Lambertian skin.
+"""
+
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+BATCH = 1 << 21  # roots per Mitsuba call: bounds the JIT's memory
+FAR = 30.0  # coverage rays start this far out: above the tallest hair even at 85 degrees
+
+
+@dataclass
+class Strands:
+    roots: np.ndarray      # (N, 3) float32, on the skin
+    tangents: np.ndarray   # (N, 3) float32, unit hair directions (world)
+    length: float
+    radius_base: float
+    radius_tip: float
+    seconds: float = 0.0   # time taken to grow them
+
+    def __len__(self):
+        return len(self.roots)
+
+    @property
+    def tips(self):
+        return self.roots + self.tangents * self.length
+
+    @property
+    def hair_area(self):
+        return self.length * (self.radius_base + self.radius_tip)
+
+
+def strand_count(area, density, rng):
+    """A Poisson number of hairs for ``density`` per unit area over ``area``."""
+    return int(rng.poisson(density * area))
+
+
+def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vertex_hair',
+         tangent=None):
+    """Grow strands on ``mesh`` (a Mitsuba mesh in a JIT variant).
+
+    The hair direction is the mesh attribute ``attribute`` (world space) or, if
+    ``tangent`` is given, that constant vector in the local shading frame at the
+    root (x along dp/du, z the normal), as fakefur's ``tangent_space=local``.
+    """
+    import drjit as dr
+    import mitsuba as mi
+    from .model import reference_tangent
+    if min(density, length, radius_base, radius_tip) < 0:
+        raise ValueError('strands: density, length and radii must be >= 0')
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    n = strand_count(float(dr.slice(mesh.surface_area())), density, rng)
+    scene = mi.load_dict({'type': 'scene', 'skin': mesh})
+    roots, tangents = [], []
+    for start in range(0, n, BATCH):
+        m = min(BATCH, n - start)
+        u = rng.random((2, m), dtype=np.float32)
+        ps = mesh.sample_position(0.0, mi.Point2f(u))
+        # find the full surface interaction (triangle, barycentrics) under each root
+        n_geo = ps.n
+        ray = mi.Ray3f(ps.p + n_geo * 1e-3, -n_geo)
+        si = scene.ray_intersect(ray)
+        if tangent is None:
+            t = mi.Vector3f(mesh.eval_attribute_3(attribute, si))
+        else:
+            t = si.to_world(mi.Vector3f(*tangent))
+        t = reference_tangent(t)
+        dr.eval(si.p, t)
+        ok = np.array(si.is_valid())  # a root whose normal misses the shape is dropped
+        roots.append(np.array(si.p, dtype=np.float32).T[ok])
+        tangents.append(np.array(t, dtype=np.float32).T[ok])
+    roots = np.concatenate(roots) if roots else np.zeros((0, 3), np.float32)
+    tangents = np.concatenate(tangents) if tangents else np.zeros((0, 3), np.float32)
+    return Strands(roots, tangents, float(length), float(radius_base), float(radius_tip),
+                   time.perf_counter() - t0)
+
+
+def write(strands, curve_path, tangents_path):
+    """A linearcurve file (two control points ``x y z radius`` per strand, a blank
+    line between strands) and the per-strand directions as float32 .npy."""
+    n = len(strands)
+    data = np.empty((n, 8), np.float64)
+    data[:, 0:3] = strands.roots
+    data[:, 3] = strands.radius_base
+    data[:, 4:7] = strands.tips
+    data[:, 7] = strands.radius_tip
+    fmt = '%.8g %.8g %.8g %.8g\n%.8g %.8g %.8g %.8g\n'
+    with open(curve_path, 'w') as f:
+        np.savetxt(f, data, fmt=fmt, newline='\n')
+    np.save(tangents_path, strands.tangents.astype(np.float32))
+
+
+def hair_sigma_a(color, beta_n=0.3):
+    """sigma_a of Mitsuba's ``hair`` BSDF for a hair of colour ``color`` (linear RGB),
+    by Chiang et al. 2016's fit, eq. (9)."""
+    c = np.clip(np.asarray(color, dtype=np.float64), 1e-4, 1.0)
+    b = beta_n
+    d = 5.969 - 0.215 * b + 2.532 * b ** 2 - 10.73 * b ** 3 + 5.574 * b ** 4 + 0.245 * b ** 5
+    return list((np.log(c) / d) ** 2)
+
+
+def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_strand'):
+    """The dict scene ``fur_scene`` with its fakefur shape ``shape_key`` turned into a
+    Lambertian skin (kd_skin * skin_color) under explicit strands.
+
+    ``bsdf``: 'fakefur_strand' (fakefur's reference hair, for a fair comparison)
+    or 'hair' (Mitsuba's built-in hair BSDF, its absorption fitted to hair_color).
+    """
+    scene = dict(fur_scene)
+    shape = dict(scene[shape_key])
+    fur = shape['bsdf']
+    assert fur['type'] == 'fakefur', 'strand_scene needs the fakefur shape'
+    skin_rgb = np.asarray(fur.get('skin_color', {}).get('value', (1.0, 0.467784, 0.533276)))
+    kd_skin = float(fur.get('kd_skin', 1.0))
+    shape['bsdf'] = {'type': 'diffuse',
+                     'reflectance': {'type': 'rgb', 'value': list(kd_skin * skin_rgb)}}
+    scene[shape_key] = shape
+    hair = fur.get('hair_color', {'type': 'rgb', 'value': [0.637597, 0.287441, 0.177888]})
+    if bsdf == 'fakefur_strand':
+        strand_bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents_path),
+                       'hair_color': hair}
+        for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
+            if k in fur:
+                strand_bsdf[k] = fur[k]
+    elif bsdf == 'hair':
+        strand_bsdf = {'type': 'hair', 'sigma_a': {'type': 'rgb',
+                                                   'value': hair_sigma_a(hair['value'])}}
+    else:
+        raise ValueError(f'strand_scene: unknown strand bsdf "{bsdf}"')
+    scene[shape_key + '_strands'] = {'type': 'linearcurve',
+                                     'filename': os.path.abspath(curve_path),
+                                     'bsdf': strand_bsdf}
+    return scene
+
+
+def measured_coverage(scene, view, half, rays, cells=8, seed=0):
+    """Fraction of parallel rays from direction ``view`` (unit, towards the viewer)
+    that meet a strand before the skin plane z = 0, aimed at points uniform in
+    [-half, half]^2 of that plane. Returns (fraction, standard error), the error
+    from the spread over cells x cells sub-squares (rays and hair placement both)."""
+    import drjit as dr
+    import mitsuba as mi
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-half, half, size=(rays, 2))
+    v = np.asarray(view, np.float64) / np.linalg.norm(view)
+    far = FAR
+    o = np.column_stack([q, np.zeros(rays)]) + far * v
+    ray = mi.Ray3f(mi.Point3f(o.T.astype(np.float32)),
+                   mi.Vector3f(np.tile(-v, (rays, 1)).T.astype(np.float32)))
+    si = scene.ray_intersect(ray)
+    t = np.array(si.t)
+    hit = t < far * (1.0 - 1e-5)
+    cell = (np.floor((q + half) / (2 * half) * cells).clip(0, cells - 1) @ [cells, 1])
+    counts = np.bincount(cell.astype(int), minlength=cells * cells)
+    per = np.bincount(cell.astype(int), weights=hit, minlength=cells * cells) / counts
+    return float(hit.mean()), float(per.std(ddof=1) / math.sqrt(cells * cells))

@@ -1,0 +1,199 @@
+"""Explicit strands (fakefur_mi.strands) and the fakefur_strand BSDF."""
+
+import math
+import os
+import sys
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from fakefur_numpy import DEFAULTS, alpha, eval_strand
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, 'scenes'))
+
+
+@pytest.fixture
+def strands(variant_llvm_ad_rgb):
+    import fakefur_mi.strands as S
+    return S
+
+
+def test_grow_counts_and_places_roots(strands):
+    """A Poisson number of roots, uniform by area, on the surface, along T."""
+    patch = mi.load_dict({'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(2)})
+    st = strands.grow(patch, 500.0, 0.2, 0.01, 0.005, seed=3, tangent=(1, 0, 1))
+    expected = 500.0 * 16
+    assert abs(len(st) - expected) < 5 * math.sqrt(expected)
+    assert np.allclose(st.roots[:, 2], 0, atol=1e-5)
+    h, _, _ = np.histogram2d(st.roots[:, 0], st.roots[:, 1], bins=4, range=[[-2, 2], [-2, 2]])
+    chi2 = ((h - h.mean()) ** 2 / h.mean()).sum()
+    assert chi2 < 45  # 15 degrees of freedom: uniform (p ~ 1e-4 at 45)
+    assert np.allclose(st.tangents, np.array([1, 0, 1]) / math.sqrt(2), atol=1e-5)
+    assert np.allclose(st.tips, st.roots + 0.2 * st.tangents)
+    assert math.isclose(st.hair_area, 0.2 * 0.015)
+
+
+def test_grow_follows_the_mesh_hair_direction(strands):
+    """On the Dachshund, each root takes the interpolated vertex_hair direction."""
+    import dachshund
+    mesh = mi.load_dict({'type': 'ply', 'filename': dachshund.MESH})
+    st = strands.grow(mesh, 20.0, 0.3, 4e-4, 2e-4, seed=1)
+    area = float(dr.slice(mesh.surface_area()))
+    assert abs(len(st) - 20 * area) < 5 * math.sqrt(20 * area)
+    p = st.roots.astype(np.float64)
+    # the nearest surface point's hair direction, found independently of grow's rays
+    import test_scenes
+    mp, _ = test_scenes.read_ply(dachshund.MESH)
+    verts = np.stack([mp['x'], mp['y'], mp['z']], 1)
+    hair = np.stack([mp['hair_x'], mp['hair_y'], mp['hair_z']], 1)
+    idx = np.argmin(((p[:200, None, :] - verts[None]) ** 2).sum(-1), axis=1)
+    cos = np.sum(st.tangents[:200] * hair[idx], axis=1)
+    assert np.median(cos) > 0.99 and np.mean(cos > 0.9) > 0.95
+
+
+def test_write_linearcurve(strands, tmp_path):
+    patch = mi.load_dict({'type': 'rectangle'})
+    st = strands.grow(patch, 50.0, 0.5, 0.02, 0.01, seed=0, tangent=(0, 0, 1))
+    curves, tang = tmp_path / 'c.txt', tmp_path / 't.npy'
+    strands.write(st, curves, tang)
+    blocks = curves.read_text().strip().split('\n\n')
+    assert len(blocks) == len(st)
+    first = np.array([l.split() for l in blocks[0].splitlines()], dtype=float)
+    assert first.shape == (2, 4)
+    assert np.allclose(first[0, :3], st.roots[0], atol=1e-5) and first[0, 3] == 0.02
+    assert np.allclose(first[1, :3], st.tips[0], atol=1e-5) and first[1, 3] == 0.01
+    assert np.allclose(np.load(tang), st.tangents)
+    shape = mi.load_dict({'type': 'linearcurve', 'filename': str(curves)})
+    assert shape.primitive_count() == len(st)
+
+
+@pytest.mark.parametrize('density,tangent', [(40.0, (1, 1, 3)), (120.0, (1, 0, 0.3)),
+                                             (250.0, (0, 1, 0.6))])
+def test_opacity_matches_geometry(strands, tmp_path, density, tangent):
+    """The fraction of rays meeting a strand on a flat patch is alpha(E) of MODEL.md,
+    from 0 to 85 degrees, within the measurement's Monte Carlo error (4 sigma).
+
+    Mitsuba's round curves end in spheres, which MODEL.md's silhouette A_h = l (r_b +
+    r_t) leaves out: the expectation adds their projected area, two half discs
+    pi (r_b^2 + r_t^2) / 2, to the hair's (under 10 % of it, checked), and views
+    within 17 degrees of end-on, where the caps make most of the silhouette, are
+    left out. The hairs
+    are 3/1000 of their length thick: much thinner ones meet the limit of float32
+    curve intersection, which moves a thin curve's silhouette by about 1 %."""
+    half_patch, half_region = 20.0, 8.0  # margin > length * tan(85 deg)
+    length, rb, rt = 1.0, 0.003, 0.003
+    patch = {'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(half_patch)}
+    st = strands.grow(mi.load_dict(patch), density, length, rb, rt, seed=2, tangent=tangent)
+    strands.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
+    scene = mi.load_dict({'type': 'scene', 'skin': patch,
+                          'fur': {'type': 'linearcurve', 'filename': str(tmp_path / 'c.txt')}})
+    t = np.array(tangent, float) / np.linalg.norm(tangent)
+    prm = dict(DEFAULTS, density=density, hair_area=st.hair_area, hair_count=0)
+    caps = math.pi * (rb ** 2 + rt ** 2) / 2
+    for theta in (0, 30, 60, 80, 85):
+        for phi in (0, 90, 200):
+            th, ph = math.radians(theta), math.radians(phi)
+            v = np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
+            if np.linalg.norm(np.cross(v, t)) < 0.3:
+                continue  # nearly end-on: the caps, not the hair, make the silhouette
+            f, se = strands.measured_coverage(scene, v, half_region, 200000, seed=theta + phi)
+            a = alpha(v[None], t, prm)[0]          # MODEL.md
+            x = -math.log(1 - a)
+            x_caps = density * caps / v[2]
+            assert x_caps < 0.1 * x  # the caps are a correction, not the measurement
+            expected = 1 - math.exp(-(x + x_caps))
+            assert abs(f - expected) < 4.0 * max(se, 1e-4), (theta, phi, f, a, expected, se)
+
+
+def test_strand_bsdf_eval(variant_llvm_ad_rgb, tmp_path):
+    """fakefur_strand's eval is f_dir (psi_d + psi_s) with the strand's own tangent."""
+    rng = np.random.default_rng(4)
+    tangents = rng.normal(size=(5, 3))
+    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
+    np.save(tmp_path / 't.npy', tangents.astype(np.float32))
+    prm = dict(DEFAULTS, kd=0.4, ks=0.6, exponent=35.0, reflect=0.8, transmit=0.3,
+               hair_color=(0.7, 0.4, 0.2), specular_color=(0.9, 0.9, 1.0))
+    bsdf = mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy'),
+                         'kd': 0.4, 'ks': 0.6, 'exponent': 35.0, 'reflect': 0.8,
+                         'transmit': 0.3,
+                         'hair_color': {'type': 'rgb', 'value': [0.7, 0.4, 0.2]},
+                         'specular_color': {'type': 'rgb', 'value': [0.9, 0.9, 1.0]}})
+    n = 3000
+    e = rng.normal(size=(n, 3))
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    l = rng.normal(size=(n, 3))
+    l /= np.linalg.norm(l, axis=1, keepdims=True)
+    prim = rng.integers(0, 5, n)
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+    si.wi = mi.Vector3f(e.T.astype(np.float32))
+    si.prim_index = mi.UInt32(prim.astype(np.uint32))
+    f = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(l.T.astype(np.float32)))).T
+    ref = np.concatenate([eval_strand(e[prim == k], l[prim == k], tangents[k], prm)
+                          for k in range(5)])
+    order = np.concatenate([np.nonzero(prim == k)[0] for k in range(5)])
+    tol = 1e-3 * np.abs(ref) + 1e-6 * np.abs(ref).max()
+    assert np.all(np.abs(f[order] - ref) <= tol)
+    pdf = np.array(bsdf.pdf(mi.BSDFContext(), si, mi.Vector3f(l.T.astype(np.float32))))
+    assert np.allclose(pdf, 1 / (4 * math.pi))
+
+
+def test_strand_bsdf_chi2(variant_llvm_ad_rgb, tmp_path):
+    from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
+    np.save(tmp_path / 't.npy', np.array([[0.3, 0.5, 0.81]], np.float32))
+    sample_func, pdf_func = BSDFAdapter(
+        'fakefur_strand', {'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy')},
+        wi=mi.ScalarVector3f(0.48, 0.6, 0.64))
+    chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
+                         sample_dim=3, ires=16)
+    assert chi2.run(), chi2.messages
+
+
+def test_strand_bsdf_bad_input(variant_llvm_ad_rgb, tmp_path):
+    with pytest.raises(Exception, match='"tangents" .* is required'):
+        mi.load_dict({'type': 'fakefur_strand'})
+    with pytest.raises(Exception, match='does not exist'):
+        mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'no.npy')})
+    np.save(tmp_path / 'bad.npy', np.zeros((4, 2), np.float32))
+    with pytest.raises(Exception, match=r'must hold an \(N, 3\) array'):
+        mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'bad.npy')})
+    np.save(tmp_path / 'ok.npy', np.zeros((4, 3), np.float32))
+    with pytest.raises(Exception, match='"kd" must be >= 0'):
+        mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'ok.npy'),
+                      'kd': -1.0})
+
+
+@pytest.mark.parametrize('bsdf', ['fakefur_strand', 'hair'])
+def test_strand_scene_renders(strands, tmp_path, bsdf):
+    """A furred sphere's strand scene, with fakefur's hair or Mitsuba's hair BSDF."""
+    fur = {'type': 'fakefur', 'density': 2000.0, 'length': 0.1, 'radius_base': 0.002,
+           'radius_tip': 0.001, 'hair_count': 0, 'tangent': [1, 1, 3], 'kd_skin': 0.8,
+           'skin_color': {'type': 'rgb', 'value': [0.9, 0.5, 0.4]}}
+    scene = {'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 3},
+             'sensor': {'type': 'perspective', 'fov': 30,
+                        'to_world': mi.ScalarTransform4f().look_at(
+                            origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                        'film': {'type': 'hdrfilm', 'width': 32, 'height': 32}},
+             'ball': {'type': 'sphere', 'bsdf': fur},
+             'sun': {'type': 'directional', 'direction': [1, 1, -1], 'irradiance': 2.0}}
+    st = strands.grow(mi.load_dict({'type': 'sphere'}), 2000.0, 0.1, 0.002, 0.001,
+                      tangent=(1, 1, 3))
+    strands.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
+    d = strands.strand_scene(scene, 'ball', tmp_path / 'c.txt', tmp_path / 't.npy', bsdf=bsdf)
+    assert d['ball']['bsdf']['type'] == 'diffuse'
+    assert np.allclose(d['ball']['bsdf']['reflectance']['value'], [0.72, 0.4, 0.32])
+    img = np.array(mi.render(mi.load_dict(d), spp=8))
+    assert np.all(np.isfinite(img)) and img.mean() > 0.01
+    # the strands are there: the sphere with them differs from the bare skin
+    bare = dict(d)
+    bare.pop('ball_strands')
+    assert np.abs(np.array(mi.render(mi.load_dict(bare), spp=8)) - img).mean() > 1e-3
+
+
+def test_hair_sigma_a_inverts_colour(strands):
+    """Chiang et al.'s fit: darker hair, more absorption; white hair, none."""
+    s = strands.hair_sigma_a([1.0, 0.5, 0.1])
+    assert s[0] < 1e-6 and s[1] < s[2]
