@@ -339,8 +339,8 @@ def main():
     os.makedirs(OUT, exist_ok=True)
     workdir = os.path.join(OUT, 'strands')
     os.makedirs(workdir, exist_ok=True)
-    spps = [1, 2, 4, 8, 16, 32, 64] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128, 256]
-    ref_spp = 1024 if args.quick else 8192
+    spps = [1, 2, 4, 8, 16, 32, 64] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128]
+    ref_spp = 1024 if args.quick else 2048
     machine = (f'{platform.machine()} {os.cpu_count()} cores, {platform.system()}, '
                f'Mitsuba {mi.__version__} {variant}')
     cases = {'sphere': sphere_case(mi, 41700.0), 'dachshund': dachshund_case(mi)}
@@ -351,7 +351,7 @@ def main():
         imgs = results[name][3]
         write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
         write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake']))
-    points = sweep(mi, 256, 256 if args.quick else 2048, workdir, args.quick)
+    points = sweep(mi, 256, 256 if args.quick else 512, workdir, args.quick)
     plot(results, os.path.join(OUT, 'speed_vs_error.png'))
     plot_sweeps(points, os.path.join(OUT, 'sweeps.png'))
     report(results, points, machine, os.path.join(OUT, 'speed_vs_error.md'))

@@ -403,6 +403,38 @@ def cmd_figures(args):
     return 0
 
 
+def cmd_fit(args):
+    import numpy as np
+    from .fit import FitError, fit, fitted_xml, plot_fit
+    defines = parse_defines(args.define)
+    names = [n.strip() for n in args.params.split(',') if n.strip()]
+    if not names:
+        raise CLIError('--params names no parameter')
+    out = args.output or default_output(args.scene, '_fitted.xml')
+    check_output(out, ('.xml',), 'output')
+    if not os.path.isfile(args.scene):
+        raise CLIError(f'scene file "{args.scene}" does not exist')
+    variant = set_variant(args.variant or ('cuda_ad_rgb' if pick_variant() == 'cuda_ad_rgb'
+                                           else 'llvm_ad_rgb'))
+    try:
+        result = fit(args.scene, args.target, names, iters=args.iters, spp=args.spp or 8,
+                     lr=args.lr, defines=defines, seed=args.seed)
+    except FitError as e:
+        raise CLIError(str(e))
+    plot = os.path.splitext(out)[0] + '.png'
+    with atomic_outputs([out, plot]) as (tmp_xml, tmp_png):
+        fitted_xml(result, tmp_xml, defines)
+        plot_fit(result, tmp_png)
+    for name, key in result.keys:
+        v = np.asarray(result.values[key]).ravel()
+        shown = ', '.join(f'{x:.4g}' for x in v[:3]) + (' ...' if v.size > 3 else '')
+        print(f'fakefur: {name} = {shown}', file=sys.stderr)
+    print(f'fakefur: {len(result.losses)} iterations in {result.seconds:.1f} s ({variant}), '
+          f'loss {result.losses[0]:.4g} -> {result.losses[-1]:.4g}; -> {out}, {plot}',
+          file=sys.stderr)
+    return 0
+
+
 # -- entry point ---------------------------------------------------------------
 
 def build_parser():
@@ -439,6 +471,23 @@ def build_parser():
     p.add_argument('-o', '--output', metavar='OUT.png',
                    help='output PNG (default: renders/figures.png)')
     p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser('fit', help='fit fakefur parameters of a scene to a target image')
+    p.add_argument('scene', help='XML scene with a fakefur BSDF')
+    p.add_argument('target', help='target image: .exr (linear) or .png (sRGB)')
+    p.add_argument('--params', required=True, metavar='a,b,...',
+                   help='fakefur parameters to fit, e.g. hair_color,density')
+    p.add_argument('--iters', type=int, default=100, help='Adam iterations (default 100)')
+    p.add_argument('--lr', type=float, default=0.05, help='Adam learning rate (default 0.05)')
+    p.add_argument('--spp', type=int, help='samples per pixel per iteration (default 8)')
+    p.add_argument('--variant', help='an AD variant (default: cuda_ad_rgb, else llvm_ad_rgb)')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('-D', dest='define', action='append', metavar='name=value',
+                   help='set a scene parameter (an XML <default>), e.g. the start value')
+    p.add_argument('-o', '--output', metavar='FITTED.xml',
+                   help='fitted scene (default: renders/SCENE_fitted.xml); FITTED.png beside '
+                        'it: the loss and target / start / fit')
+    p.set_defaults(func=cmd_fit)
     return ap
 
 

@@ -1,0 +1,142 @@
+"""Fit fake fur to real fur: kd, ks, exponent, shadow and density against strand renders.
+
+On the furred sphere and the Dachshund of speed_vs_error.py, converged renders of
+explicit strands (fakefur_strand) are made for two views and two lights. The
+fake coat's kd, ks, exponent, shadow and density are fitted (fakefur_mi.fit) to
+the strands in one view and light (A/A) only; the script reports mean CIEDE2000
+and relative MSE of fake fur against the strands for every view and light,
+before and after the fit, so that the fit is seen to generalise rather than to
+memorise one image. Writes benchmarks/results/fit_to_strands.md and .png.
+
+    .venv/bin/python benchmarks/fit_to_strands.py [--quick]
+"""
+
+import argparse
+import copy
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+OUT = os.path.join(HERE, 'results')
+sys.path.insert(0, HERE)
+sys.path.insert(0, ROOT)
+
+PARAMS = ['kd', 'ks', 'exponent', 'shadow', 'density']
+
+
+def conditions(mi, name):
+    """{(view, light): (sensor to_world, key light direction of travel)}."""
+    T = mi.ScalarTransform4f
+    if name == 'sphere':
+        views = {'A': T().look_at(origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                 'B': T().look_at(origin=[3.2, -3.2, 0.8], target=[0, 0, 0], up=[0, 0, 1])}
+        lights = {'A': [1.0, -1.0, -1.0], 'B': [-1.0, 0.3, -0.4]}
+    else:
+        views = {'A': T().look_at(origin=[1, 1, -45], target=[0, 0, 0], up=[0, 1, 0]),
+                 'B': T().look_at(origin=[28, 14, -32], target=[0, 0, 0], up=[0, 1, 0])}
+        lights = {'A': [1.0, -1.0, 1.0], 'B': [-1.0, -0.5, 0.6]}
+    return {(v, l): (views[v], lights[l]) for v in views for l in lights}
+
+
+def with_condition(scene_dict, view, light):
+    d = copy.deepcopy(scene_dict)
+    d['sensor']['to_world'] = view
+    d['key']['direction'] = light
+    return d
+
+
+def fake_with(scene_dict, key, values):
+    d = copy.deepcopy(scene_dict)
+    d[key]['bsdf'].update({k: float(v) for k, v in values.items()})
+    return d
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true')
+    args = ap.parse_args()
+    import mitsuba as mi
+    from fakefur_mi import metrics
+    from fakefur_mi.cli import set_variant, tonemap
+    from fakefur_mi.fit import fit_scene
+    import speed_vs_error as B
+    variant = set_variant('llvm_ad_rgb')
+    os.makedirs(OUT, exist_ok=True)
+    work = os.path.join(OUT, 'fit_strands')
+    os.makedirs(work, exist_ok=True)
+    ref_spp = 256 if args.quick else 1024
+    iters = 60 if args.quick else 150
+    cases = {'sphere': B.sphere_case(mi, 41700.0, res=(96, 96)),
+             'dachshund': B.dachshund_case(mi, res=(240, 120))}
+    lines = ['# Fake fur fitted to real fur', '',
+             f'Machine: {platform.machine()}, {os.cpu_count()} cores; {variant}. Strand '
+             f'references at {ref_spp} spp; fit on view A, light A ({iters} Adam iterations, '
+             f'8 spp, relative L2); parameters {", ".join(PARAMS)}. Errors over the furred '
+             'object.', '']
+    panels = []
+    for name, case in cases.items():
+        st, strand_dict, _ = B.grow(mi, case, work)
+        cond = conditions(mi, name)
+        refs, masks = {}, {}
+        t0 = time.perf_counter()
+        for c, (view, light) in cond.items():
+            refs[c] = np.array(mi.render(mi.load_dict(with_condition(strand_dict, view, light)),
+                                         spp=ref_spp, seed=11))[..., :3]
+            masks[c] = B.object_mask(mi, with_condition(case['scene'], view, light), case['key'])
+        t_refs = time.perf_counter() - t0
+        train = ('A', 'A')
+        fake_dict = case['scene']
+        scene = mi.load_dict(with_condition(fake_dict, *cond[train]))
+        r = fit_scene(scene, refs[train], PARAMS, iters=iters, spp=8, lr=0.05, progress=False)
+        fitted = {n: float(np.asarray(r.values[k]).ravel()[0]) for n, k in r.keys}
+        start = {n: fake_dict[case['key']]['bsdf'].get(n, d) for n, d in
+                 (('kd', 0.5), ('ks', 0.5), ('exponent', 20.0), ('shadow', 0.5),
+                  ('density', case['density']))}
+        lines += [f'## {name}', '',
+                  f'{len(st):,} strands; four references in {t_refs:.0f} s; fit in '
+                  f'{r.seconds:.1f} s, loss {r.losses[0]:.4g} -> {r.losses[-1]:.4g}.', '',
+                  '| parameter | start | fitted |', '|---|---:|---:|']
+        lines += [f'| {n} | {start[n]:.4g} | {fitted[n]:.4g} |' for n in PARAMS]
+        lines += ['', '| view, light | CIEDE2000 before | after | rel. MSE before | after |',
+                  '|---|---:|---:|---:|---:|']
+        row = []
+        for c, (view, light) in cond.items():
+            out = {}
+            for label, values in (('before', {}), ('after', fitted)):
+                d = with_condition(fake_with(fake_dict, case['key'], values), view, light)
+                img = np.array(mi.render(mi.load_dict(d), spp=256, seed=3))[..., :3]
+                out[label] = (metrics.ciede2000(img, refs[c], masks[c]),
+                              metrics.rel_mse(img, refs[c], masks[c]), img)
+            tag = f'{c[0]}, {c[1]}' + (' (fitted)' if c == train else '')
+            lines.append(f'| {tag} | {out["before"][0]:.2f} | {out["after"][0]:.2f} | '
+                         f'{out["before"][1]:.4f} | {out["after"][1]:.4f} |')
+            row.append(np.concatenate([tonemap(refs[c]), tonemap(out['before'][2]),
+                                       tonemap(out['after'][2])], axis=0))
+        lines.append('')
+        panels.append((name, row))
+    for f in os.listdir(work):
+        os.remove(os.path.join(work, f))
+    os.rmdir(work)
+    with open(os.path.join(OUT, 'fit_to_strands.md'), 'w') as fh:
+        fh.write('\n'.join(lines) + '\n')
+    from fakefur_mi.cli import hstack, label_image, vstack, write_png
+    blocks = []
+    for name, row in panels:
+        strip = hstack(row)
+        blocks.append(label_image(strip, [f'{name}: columns (view, light) A/A (fitted), A/B, '
+                                          'B/A, B/B; rows: strands, fake fur before, after']))
+    w = max(b.shape[1] for b in blocks)
+    blocks = [np.pad(b, ((0, 0), (0, w - b.shape[1]), (0, 0)), constant_values=255)
+              for b in blocks]
+    write_png(os.path.join(OUT, 'fit_to_strands.png'), vstack(blocks))
+    print('\n'.join(lines))
+
+
+if __name__ == '__main__':
+    main()
