@@ -12,8 +12,6 @@ memorise one image. Writes benchmarks/results/fit_to_strands.md and .png.
 """
 
 import argparse
-import copy
-import math
 import os
 import platform
 import sys
@@ -44,15 +42,20 @@ def conditions(mi, name):
     return {(v, l): (views[v], lights[l]) for v in views for l in lights}
 
 
+def copy_dict(d):
+    """A copy of a nested dict scene (transforms are shared, not copied)."""
+    return {k: copy_dict(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
 def with_condition(scene_dict, view, light):
-    d = copy.deepcopy(scene_dict)
+    d = copy_dict(scene_dict)
     d['sensor']['to_world'] = view
     d['key']['direction'] = light
     return d
 
 
 def fake_with(scene_dict, key, values):
-    d = copy.deepcopy(scene_dict)
+    d = copy_dict(scene_dict)
     d[key]['bsdf'].update({k: float(v) for k, v in values.items()})
     return d
 
@@ -126,15 +129,13 @@ def main():
     with open(os.path.join(OUT, 'fit_to_strands.md'), 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
     from fakefur_mi.cli import hstack, label_image, vstack, write_png
-    blocks = []
-    for name, row in panels:
-        strip = hstack(row)
-        blocks.append(label_image(strip, [f'{name}: columns (view, light) A/A (fitted), A/B, '
-                                          'B/A, B/B; rows: strands, fake fur before, after']))
+    blocks = [label_image(hstack(row), [name]) for name, row in panels]
     w = max(b.shape[1] for b in blocks)
     blocks = [np.pad(b, ((0, 0), (0, w - b.shape[1]), (0, 0)), constant_values=255)
               for b in blocks]
-    write_png(os.path.join(OUT, 'fit_to_strands.png'), vstack(blocks))
+    write_png(os.path.join(OUT, 'fit_to_strands.png'), label_image(vstack(blocks), [
+        'columns (view, light): A/A (fitted), A/B, B/A, B/B; rows: strands, fake fur '
+        'before the fit, after']))
     print('\n'.join(lines))
 
 
