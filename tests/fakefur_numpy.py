@@ -44,13 +44,8 @@ def smoothstep(a, b, x):
     return t * t * (3 - 2 * t)
 
 
-def eval_fakefur(e, l, prm, components=(True, True)):
-    """eval(E, L) (BSDF times cosine) for arrays of unit vectors e, l of shape (N, 3).
-
-    Returns an (N, 3) array: one column per colour channel.
-    """
-    t = np.asarray(prm['tangent'], dtype=np.float64)
-    t = t / np.linalg.norm(t)
+def reference_hair(e, l, t, prm):
+    """(f_dir, psi_d, psi_s) of the reference hair with unit tangent t (MODEL.md 2b)."""
     c_tl, c_te = _dot(t, l), _dot(t, e)
     s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
     s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
@@ -58,16 +53,25 @@ def eval_fakefur(e, l, prm, components=(True, True)):
         kappa = (_dot(l, e) - c_tl * c_te) / (s_tl * s_te)
     kappa = np.where(s_tl * s_te > 1e-12, kappa, 0.0)
     fdir = (1 + kappa) / 2 * prm['reflect'] + (1 - kappa) / 2 * prm['transmit']
-    fsurf = 1 + prm['surface_attenuation'] * (
-        smoothstep(prm['surface_cos_min'], prm['surface_cos_max'], l[:, 2]) - 1)
-    ch = np.asarray(prm['hair_color'])
-    cs = np.asarray(prm['skin_color'])
-    cp = np.asarray(prm['specular_color'])
-    p = prm['exponent']
+    ch, cp, p = np.asarray(prm['hair_color']), np.asarray(prm['specular_color']), prm['exponent']
     psi_d = prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
     cone = -c_tl * c_te + s_tl * s_te
     lobe = np.where(cone > 0, np.maximum(cone, 0) ** p, 0.0)  # 0^0 = 0 outside the lobe
     psi_s = prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * beta_integral(p)))[:, None]
+    return fdir, psi_d, psi_s
+
+
+def eval_fakefur(e, l, prm, components=(True, True)):
+    """eval(E, L) (BSDF times cosine) for arrays of unit vectors e, l of shape (N, 3).
+
+    Returns an (N, 3) array: one column per colour channel.
+    """
+    t = np.asarray(prm['tangent'], dtype=np.float64)
+    t = t / np.linalg.norm(t)
+    fdir, psi_d, psi_s = reference_hair(e, l, t, prm)
+    fsurf = 1 + prm['surface_attenuation'] * (
+        smoothstep(prm['surface_cos_min'], prm['surface_cos_max'], l[:, 2]) - 1)
+    cs = np.asarray(prm['skin_color'])
     psi_hair_d = (fdir * fsurf)[:, None] * psi_d
     psi_hair_s = (fdir * fsurf)[:, None] * psi_s
     a_e, a_l = alpha(e, t, prm), alpha(l, t, prm)
@@ -86,17 +90,5 @@ def eval_strand(e, l, t, prm):
     """fakefur_strand's eval: f_dir (psi_d + psi_s) of the reference hair with the
     strand's own tangent t, on the whole sphere (no f_surface, no shadows)."""
     t = np.asarray(t, dtype=np.float64)
-    t = t / np.linalg.norm(t)
-    c_tl, c_te = _dot(t, l), _dot(t, e)
-    s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
-    s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
-    with np.errstate(divide='ignore', invalid='ignore'):
-        kappa = (_dot(l, e) - c_tl * c_te) / (s_tl * s_te)
-    kappa = np.where(s_tl * s_te > 1e-12, kappa, 0.0)
-    fdir = (1 + kappa) / 2 * prm['reflect'] + (1 - kappa) / 2 * prm['transmit']
-    ch, cp, p = np.asarray(prm['hair_color']), np.asarray(prm['specular_color']), prm['exponent']
-    cone = -c_tl * c_te + s_tl * s_te
-    lobe = np.where(cone > 0, np.maximum(cone, 0) ** p, 0.0)
-    psi = (prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
-           + prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * beta_integral(p)))[:, None])
-    return fdir[:, None] * psi
+    fdir, psi_d, psi_s = reference_hair(e, l, t / np.linalg.norm(t), prm)
+    return fdir[:, None] * (psi_d + psi_s)

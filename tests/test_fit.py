@@ -68,8 +68,9 @@ def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path):
     assert np.abs(texels[:, 1] - truth[:, 1]).max() < 0.05, texels
     assert np.all(texels[:, 0] == np.float32(0.4))  # unseen texels keep their start
     fitted_xml(r, str(tmp_path / 'fitted.xml'), defines)
-    refit = load_scene(str(tmp_path / 'fitted.xml'), {})
-    assert refit is not None
+    p = mi.traverse(load_scene(str(tmp_path / 'fitted.xml'), {}))
+    written = np.array(p['ball.bsdf.hair_color.data']).reshape(2, 2, 3)
+    assert np.allclose(written, texels, atol=1e-6)  # the fitted map is the scene's now
 
 
 def fakefur(*args, cwd=None):
