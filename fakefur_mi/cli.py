@@ -375,7 +375,6 @@ def label_image(rgb8, lines, height=44):
 
 
 def cmd_figures(args):
-    import numpy as np
     sys.path.insert(0, SCENES_DIR)
     import dachshund
     res = parse_res(args.res) if args.res else None

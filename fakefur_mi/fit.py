@@ -10,10 +10,8 @@ relative. Constant and bitmap-textured parameters both work (a bitmap's texels
 are the unknowns). The result can be written as the fitted XML scene.
 """
 
-import math
 import os
 import re
-import sys
 import time
 import xml.etree.ElementTree as ET
 

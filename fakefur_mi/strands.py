@@ -151,7 +151,6 @@ def measured_coverage(scene, view, half, rays, cells=8, seed=0):
     that meet a strand before the skin plane z = 0, aimed at points uniform in
     [-half, half]^2 of that plane. Returns (fraction, standard error), the error
     from the spread over cells x cells sub-squares (rays and hair placement both)."""
-    import drjit as dr
     import mitsuba as mi
     rng = np.random.default_rng(seed)
     q = rng.uniform(-half, half, size=(rays, 2))

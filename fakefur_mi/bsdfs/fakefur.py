@@ -174,7 +174,8 @@ def make_fakefur_class(mi):
                 if name == 'hair_area' and self.m_use_geometry:
                     continue
                 given = name in props
-                tex = props.get_texture(name) if given else props.get_texture(name, default)
+                tex = props.get_texture(name) if default is None else \
+                    props.get_texture(name, default)
                 self.m_textures[name] = tex
                 if given:
                     rng = texture_range(mi, tex)
