@@ -42,3 +42,10 @@ variants_all_rgb = _make('variants_all_rgb', RGB)
 variants_jit_rgb = _make('variants_jit_rgb', JIT_RGB)
 variant_scalar_rgb = _make('variant_scalar_rgb', ['scalar_rgb'])
 variant_llvm_ad_rgb = _make('variant_llvm_ad_rgb', ['llvm_ad_rgb'])
+
+
+@pytest.fixture(autouse=True)
+def _chi2_writes_to_tmp(request, tmp_path, monkeypatch):
+    """mitsuba.chi2 writes chi2_data.py into the working directory: keep it out of the tree."""
+    if 'chi2' in request.node.name:
+        monkeypatch.chdir(tmp_path)
