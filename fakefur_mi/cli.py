@@ -124,6 +124,14 @@ def load_scene(path, defines):
         raise CLIError(f'cannot load "{path}": {mitsuba_message(e)}')
 
 
+def prepared_scene(path, defines, res, spp):
+    """The scene at ``res`` (if given) and its spp: ``spp``, else the scene's own."""
+    scene = load_scene(path, defines)
+    if res:
+        set_resolution(scene, res)
+    return scene, spp or scene.sensors()[0].sampler().sample_count()
+
+
 def parse_res(text):
     m = re.fullmatch(r'(\d+)[xX](\d+)', text or '')
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
@@ -265,10 +273,7 @@ def cmd_render(args):
     check_output(out, ('.exr',), 'output')
     png = os.path.splitext(out)[0] + '.png'
     variant = set_variant(args.variant)
-    scene = load_scene(args.scene, defines)
-    if res:
-        set_resolution(scene, res)
-    spp = args.spp or scene.sensors()[0].sampler().sample_count()
+    scene, spp = prepared_scene(args.scene, defines, res, args.spp)
     with atomic_outputs([out, png]) as (tmp_exr, tmp_png):
         t0 = time.perf_counter()
         img = render_passes(scene, spp, args.seed)
@@ -309,10 +314,7 @@ def cmd_turntable(args):
     check_output(out, ('.gif',), 'output')
     sheet = os.path.splitext(out)[0] + '_sheet.png'
     set_variant(args.variant)
-    scene = load_scene(args.scene, defines)
-    if res:
-        set_resolution(scene, res)
-    spp = args.spp or scene.sensors()[0].sampler().sample_count()
+    scene, spp = prepared_scene(args.scene, defines, res, args.spp)
     origin, target = orbit_target(scene)
     params = mi.traverse(scene.sensors()[0])
     arm = origin - target
@@ -386,11 +388,9 @@ def cmd_figures(args):
         for density, coat in ((1.0, 'Table 1 coat: D 1.0'), (FULL_COAT, f'full coat: D {FULL_COAT:g}')):
             panels = []
             for name, title in FIGURES:
-                scene = load_scene(os.path.join(SCENES_DIR, f'dachshund_{name}.xml'),
-                                   {'density': str(density)})
-                if res:
-                    set_resolution(scene, res)
-                spp = args.spp or scene.sensors()[0].sampler().sample_count()
+                scene, spp = prepared_scene(
+                    os.path.join(SCENES_DIR, f'dachshund_{name}.xml'),
+                    {'density': str(density)}, res, args.spp)
                 img = render_passes(scene, spp, args.seed, label=f'{name} D={density:g}')
                 hair, skin = dachshund.FIGURES[name]
                 panels.append(label_image(tonemap(img), [

@@ -136,6 +136,29 @@ def texture_range(mi, tex):
     return None if lo is None else (lo, hi)
 
 
+def color_texture(mi, props, name):
+    """The texture of colour parameter ``name``: given, or its (sRGB 8-bit) default."""
+    default = COLOR_PARAMS[name]
+    if name in props:
+        return props.get_texture(name)
+    if isinstance(default, tuple):  # an sRGB 8-bit default
+        return mi.load_dict({'type': 'srgb', 'color': srgb8_to_linear(*default)})
+    return props.get_texture(name, default)
+
+
+def float_texture(mi, props, name):
+    """The texture of float parameter ``name``; a given one's values range-checked."""
+    default, lo, hi = FLOAT_PARAMS[name]
+    given = name in props
+    tex = props.get_texture(name) if default is None else props.get_texture(name, default)
+    if given:
+        rng = texture_range(mi, tex)
+        if rng is not None:
+            kind = 'value' if tex.class_name() == 'UniformSpectrum' else 'texture value'
+            check_range(name, lo, hi, rng[0], rng[1], kind)
+    return tex
+
+
 def make_fakefur_class(mi):
     """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
 
@@ -147,15 +170,7 @@ def make_fakefur_class(mi):
             mi.BSDF.__init__(self, props)
             check_llvm(mi.variant())
 
-            self.m_textures = {}
-            for name, default in COLOR_PARAMS.items():
-                if name in props:
-                    tex = props.get_texture(name)
-                elif isinstance(default, tuple):  # an sRGB 8-bit default
-                    tex = mi.load_dict({'type': 'srgb', 'color': srgb8_to_linear(*default)})
-                else:
-                    tex = props.get_texture(name, default)
-                self.m_textures[name] = tex
+            self.m_textures = {name: color_texture(mi, props, name) for name in COLOR_PARAMS}
 
             geometry = [n for n in GEOMETRY_PARAMS if n in props]
             if geometry and 'hair_area' in props:
@@ -168,21 +183,13 @@ def make_fakefur_class(mi):
                                    ', '.join(f'"{n}"' for n in missing))
             self.m_use_geometry = bool(geometry)
 
-            for name, (default, lo, hi) in FLOAT_PARAMS.items():
+            for name in FLOAT_PARAMS:
                 if name in GEOMETRY_PARAMS and not self.m_use_geometry:
                     continue
                 if name == 'hair_area' and self.m_use_geometry:
                     continue
-                given = name in props
-                tex = props.get_texture(name) if default is None else \
-                    props.get_texture(name, default)
-                self.m_textures[name] = tex
-                if given:
-                    rng = texture_range(mi, tex)
-                    if rng is not None:
-                        kind = 'value' if tex.class_name() == 'UniformSpectrum' else \
-                            'texture value'
-                        check_range(name, lo, hi, rng[0], rng[1], kind)
+                self.m_textures[name] = float_texture(mi, props, name)
+
             cos_lo = texture_range(mi, self.m_textures['surface_cos_min'])
             cos_hi = texture_range(mi, self.m_textures['surface_cos_max'])
             if cos_lo is not None and cos_hi is not None:

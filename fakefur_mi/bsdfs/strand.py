@@ -60,14 +60,14 @@ import os
 import drjit as dr
 
 from .. import model
-from ..params import COLOR_PARAMS, FLOAT_PARAMS, FakeFurError, check_range, srgb8_to_linear
+from ..params import FakeFurError
 
 STRAND_FLOATS = ('kd', 'ks', 'exponent', 'reflect', 'transmit')
 
 
 def make_strand_class(mi):
     """Build the ``fakefur_strand`` BSDF class for the active Mitsuba variant."""
-    from .fakefur import texture_range
+    from .fakefur import color_texture, float_texture
 
     class FakeFurStrand(mi.BSDF):
         FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
@@ -78,23 +78,10 @@ def make_strand_class(mi):
         def __init__(self, props):
             import numpy as np
             mi.BSDF.__init__(self, props)
-            self.m_textures = {}
-            for name in ('hair_color', 'specular_color'):
-                default = COLOR_PARAMS[name]
-                if name in props:
-                    self.m_textures[name] = props.get_texture(name)
-                elif isinstance(default, tuple):
-                    self.m_textures[name] = mi.load_dict(
-                        {'type': 'srgb', 'color': srgb8_to_linear(*default)})
-                else:
-                    self.m_textures[name] = props.get_texture(name, default)
-            for name in STRAND_FLOATS:
-                default, lo, hi = FLOAT_PARAMS[name]
-                tex = props.get_texture(name, default)
-                self.m_textures[name] = tex
-                rng = texture_range(mi, tex)
-                if rng is not None:
-                    check_range(name, lo, hi, rng[0], rng[1])
+            self.m_textures = {name: color_texture(mi, props, name)
+                               for name in ('hair_color', 'specular_color')}
+            self.m_textures.update({name: float_texture(mi, props, name)
+                                    for name in STRAND_FLOATS})
             if 'tangents' not in props:
                 raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
                                    'hair directions) is required')
