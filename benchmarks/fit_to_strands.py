@@ -66,7 +66,8 @@ def main():
     args = ap.parse_args()
     import mitsuba as mi
     from fakefur_mi import metrics
-    from fakefur_mi.cli import set_variant, tonemap
+    from fakefur_mi.images import tonemap
+    from fakefur_mi.scene import set_variant
     from fakefur_mi.fit import fit_scene
     import speed_vs_error as B
     variant = set_variant('llvm_ad_rgb')
@@ -128,7 +129,7 @@ def main():
     os.rmdir(work)
     with open(os.path.join(OUT, 'fit_to_strands.md'), 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
-    from fakefur_mi.cli import hstack, label_image, vstack, write_png
+    from fakefur_mi.images import hstack, label_image, vstack, write_png
     blocks = [label_image(hstack(row), [name]) for name, row in panels]
     w = max(b.shape[1] for b in blocks)
     blocks = [np.pad(b, ((0, 0), (0, w - b.shape[1]), (0, 0)), constant_values=255)

@@ -34,7 +34,7 @@ def main():
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import mitsuba as mi
-    from fakefur_mi.cli import set_variant
+    from fakefur_mi.scene import set_variant
     set_variant(None)
     from fakefur_mi import strands as S
     patch = {'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(20.0)}

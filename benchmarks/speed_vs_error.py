@@ -31,7 +31,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 OUT = os.path.join(HERE, 'results')
 sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, 'scenes'))
 
 FIG4_HAIR = (0.637597, 0.287441, 0.177888)
 FIG4_SKIN = (1.0, 0.467784, 0.533276)
@@ -71,7 +70,7 @@ def sphere_case(mi, density, distance=4.5, res=(256, 256), coat=None):
 
 
 def dachshund_case(mi, density=2740.0, res=(320, 160)):
-    import dachshund
+    from fakefur_mi.scenes import dachshund
     coat = dict(length=0.3, rb=4e-4, rt=2e-4)
     scene = dachshund.make_scene('fig4')
     scene['dog']['bsdf'] = fur_bsdf(density, coat['length'], coat['rb'], coat['rt'], None,
@@ -350,7 +349,8 @@ def main():
     ap.add_argument('--sweeps-only', action='store_true', help='only the two sweeps')
     args = ap.parse_args()
     import mitsuba as mi
-    from fakefur_mi.cli import set_variant, tonemap, write_png
+    from fakefur_mi.images import tonemap, write_png
+    from fakefur_mi.scene import set_variant
     variant = set_variant(args.variant)
     os.makedirs(OUT, exist_ok=True)
     workdir = os.path.join(OUT, 'strands')

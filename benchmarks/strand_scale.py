@@ -23,12 +23,11 @@ ROOT = os.path.dirname(HERE)
 
 def one(count, tmp):
     sys.path.insert(0, ROOT)
-    sys.path.insert(0, os.path.join(ROOT, 'scenes'))
     import drjit as dr
     import mitsuba as mi
-    from fakefur_mi.cli import set_resolution, set_variant
+    from fakefur_mi.scene import set_resolution, set_variant
     set_variant(None, quiet=True)
-    import dachshund
+    from fakefur_mi.scenes import dachshund
     from fakefur_mi import strands as S
     mesh = mi.load_dict({'type': 'ply', 'filename': dachshund.MESH})
     density = count / float(dr.slice(mesh.surface_area()))

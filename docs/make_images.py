@@ -99,7 +99,7 @@ def sphere_scene(mi, fur, backlit=False, res=160):
 
 
 def make_strips(mi, spp):
-    from fakefur_mi.cli import hstack, label_image, tonemap, write_png
+    from fakefur_mi.images import hstack, label_image, tonemap, write_png
     for name, title, values in STRIPS:
         panels = []
         for text, v in values:
@@ -139,7 +139,7 @@ def main():
     args = ap.parse_args()
     os.makedirs(OUT, exist_ok=True)
     import mitsuba as mi
-    from fakefur_mi.cli import set_variant
+    from fakefur_mi.scene import set_variant
     set_variant(None)
     if args.only in (None, 'strips'):
         make_strips(mi, args.spp)

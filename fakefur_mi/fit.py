@@ -17,10 +17,10 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from .images import ImageError, read_linear, tonemap, write_exr
 from .params import COLOR_PARAMS, FLOAT_PARAMS
+from .scene import Progress, SceneError, load_scene
 
-LOG_PARAMS = ('density', 'hair_area', 'exponent', 'length', 'radius_base', 'radius_tip')
-UNIT_PARAMS = ('kd', 'ks', 'kd_skin', 'shadow', 'reflect', 'transmit', 'surface_attenuation')
 FITTABLE = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS)
 NOT_DIFFERENTIABLE = ('hair_count', 'tangent_space')
 REL_EPS = 1e-2
@@ -30,39 +30,12 @@ class FitError(ValueError):
     """Bad input to a fit: one line naming the problem."""
 
 
-def srgb_to_linear(x):
-    x = np.asarray(x, np.float64)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
-
-
 def load_target(path):
     """A target image as linear RGB float (H, W, 3): EXR as is, PNG decoded from sRGB."""
-    if not os.path.isfile(path):
-        raise FitError(f'target "{path}" does not exist')
-    ext = os.path.splitext(path)[1].lower()
-    if ext == '.exr':
-        import OpenEXR
-        ch = OpenEXR.File(path).channels()
-        if 'RGB' in ch:
-            img = ch['RGB'].pixels
-        elif 'RGBA' in ch:
-            img = ch['RGBA'].pixels
-        else:
-            names = ', '.join(ch)
-            raise FitError(f'target "{path}" has channels {names}; it needs RGB or RGBA')
-        img = np.asarray(img, np.float64)
-    elif ext == '.png':
-        from PIL import Image
-        im = Image.open(path)
-        if im.mode not in ('RGB', 'RGBA'):
-            raise FitError(f'target "{path}" is a {im.mode} PNG; it needs RGB or RGBA')
-        img = srgb_to_linear(np.asarray(im, np.float64)[..., :3] / 255.0)
-    else:
-        raise FitError(f'target "{path}" must be an .exr or a .png')
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise FitError(f'target "{path}" has {img.shape[-1] if img.ndim == 3 else 1} '
-                       'channels; it needs 3 (RGB) or 4 (RGBA)')
-    return img[..., :3]
+    try:
+        return read_linear(path)
+    except ImageError as e:
+        raise FitError(f'target {e}') from None
 
 
 def fakefur_prefixes(params):
@@ -101,8 +74,7 @@ class Latent:
     def __init__(self, name, key, value):
         import drjit as dr
         self.name, self.key = name, key
-        self.kind = ('log' if name in LOG_PARAMS else
-                     'unit' if name in UNIT_PARAMS or name in COLOR_PARAMS else 'free')
+        self.kind = 'unit' if name in COLOR_PARAMS else FLOAT_PARAMS[name].fit
         v = type(value)(value)
         if self.kind == 'log':
             v = dr.log(dr.maximum(v, 1e-6))
@@ -153,13 +125,15 @@ def fit(scene_path, target, names, iters=100, spp=8, lr=0.05, defines=None, seed
     The active variant must be an AD RGB one. Returns a FitResult whose ``values``
     maps each scene key to its fitted value (numpy).
     """
-    from .cli import load_scene
     check_ad_variant()
     if not scene_path.endswith('.xml'):
         raise FitError(f'scene "{scene_path}" must be an XML scene (the fit is written '
                        'back as XML)')
     tgt = load_target(target) if isinstance(target, str) else np.asarray(target, np.float64)
-    scene = load_scene(scene_path, defines or {})
+    try:
+        scene = load_scene(scene_path, defines or {})
+    except SceneError as e:
+        raise FitError(str(e)) from None
     result = fit_scene(scene, tgt, names, iters, spp, lr, seed, progress)
     result.scene_path = scene_path
     return result
@@ -169,7 +143,6 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
     """Fit fakefur parameters ``names`` of a loaded scene to a linear RGB image."""
     import drjit as dr
     import mitsuba as mi
-    from .cli import Progress
     check_ad_variant()
     if iters < 1 or spp < 1:
         raise FitError(f'iters and spp must be >= 1, got {iters} and {spp}')
@@ -236,7 +209,6 @@ def fitted_xml(result, out_path, defines=None):
         value = result.values[key]
         node = next((c for c in bsdf if c.get('name') == name), None)
         if key.endswith('.data'):  # a bitmap's texels
-            from .cli import write_exr
             fname = os.path.join(out_dir, f'fitted_{name}.exr')
             arr = np.asarray(value, np.float32)
             arr = arr if arr.ndim == 3 else arr[..., None]
@@ -266,12 +238,21 @@ def fitted_xml(result, out_path, defines=None):
     tree.write(out_path, encoding='utf-8', xml_declaration=True)
 
 
-def plot_fit(result, out_png):
-    """Loss against iteration, and target / start / fit side by side."""
-    import matplotlib
+def pyplot():
+    """matplotlib's pyplot (Agg), or FitError naming the extra that brings it."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise FitError('fakefur fit draws its plot with matplotlib, which is not installed: '
+                       'pip install "fakefur_mi[fit]"') from None
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from .cli import tonemap
+    return plt
+
+
+def plot_fit(result, out_png):
+    """Loss against iteration, and target / start / fit side by side."""
+    plt = pyplot()
     fig = plt.figure(figsize=(12, 3.6))
     ax = fig.add_subplot(1, 4, 1)
     ax.semilogy(np.arange(1, len(result.losses) + 1), result.losses)

@@ -92,6 +92,21 @@ def reference_tangent(t):
     return dr.select(ok, tn, vec(0.0, 0.0, 1.0))
 
 
+def comb_tangent(c, lift_degrees):
+    """The hair combed along c (local frame), lifted out of the skin by lift_degrees.
+
+    c is projected into the skin (its z dropped) and normalised to t; the hair is
+    cos(lift) t + sin(lift) N. Where c is (nearly) normal to the skin the projection
+    says no direction: there the hair stands along N.
+    """
+    vec = type(c)
+    n2 = c.x * c.x + c.y * c.y
+    ok = n2 > EPS * EPS
+    inv = dr.rsqrt(dr.select(ok, n2, 1.0))
+    s, co = dr.sincos(lift_degrees * (math.pi / 180.0))
+    return dr.select(ok, vec(c.x * inv * co, c.y * inv * co, s), vec(0.0, 0.0, 1.0))
+
+
 # -- opacity -----------------------------------------------------------------
 
 def coverage(v, t, density, area):

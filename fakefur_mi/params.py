@@ -7,37 +7,79 @@ error messages and the documentation; MODEL.md is where they come from.
 import functools
 import math
 import warnings
+from typing import NamedTuple, Optional
 
-# name -> (default, lower bound, upper bound); None = no default / no bound.
+
+class Param(NamedTuple):
+    """One float parameter: its default and range, how a fit moves it, its doc."""
+    default: Optional[float]   # None: no default (the geometry trio)
+    lo: Optional[float]        # None: no bound
+    hi: Optional[float]
+    fit: str                   # 'log': positive, relative steps; 'unit': clamped to [0, 1];
+    #                            'free': unconstrained
+    doc: str                   # symbol and meaning, as the documentation tables give them
+
+
+# The one table of the model's float parameters (MODEL.md): the BSDF's parsing and
+# range checks, the fit's transforms and the documentation tables all come from it
+# (tests/test_params.py checks the docs against it).
 FLOAT_PARAMS = {
-    'kd': (0.5, 0.0, None),
-    'ks': (0.5, 0.0, None),
-    'exponent': (20.0, 0.0, None),
-    'kd_skin': (1.0, 0.0, None),
-    'density': (1.0, 0.0, None),
-    'hair_area': (0.15, 0.0, None),
-    'length': (None, 0.0, None),
-    'radius_base': (None, 0.0, None),
-    'radius_tip': (None, 0.0, None),
-    'shadow': (0.5, 0.0, 1.0),
-    'reflect': (1.0, 0.0, None),
-    'transmit': (1.0, 0.0, None),
-    'surface_attenuation': (1.0, 0.0, 1.0),
-    'surface_cos_min': (0.0, None, None),
-    'surface_cos_max': (0.25, None, None),
+    'kd': Param(0.5, 0.0, None, 'unit', 'K_d, hair diffuse coefficient'),
+    'ks': Param(0.5, 0.0, None, 'unit', 'K_s, hair highlight coefficient'),
+    'exponent': Param(20.0, 0.0, None, 'log', 'p >= 0, highlight exponent'),
+    'kd_skin': Param(1.0, 0.0, None, 'unit', 'K_skin, skin diffuse coefficient'),
+    'density': Param(1.0, 0.0, None, 'log', 'D >= 0, hairs per unit skin area'),
+    'hair_area': Param(0.15, 0.0, None, 'log', 'A_h >= 0, side-on silhouette area of one hair'),
+    'length': Param(None, 0.0, None, 'log', 'l >= 0, hair length (with the radii, instead of '
+                    'hair_area: A_h = l (r_b + r_t))'),
+    'radius_base': Param(None, 0.0, None, 'log', 'r_b >= 0, hair radius at the root'),
+    'radius_tip': Param(None, 0.0, None, 'log', 'r_t >= 0, hair radius at the tip'),
+    'shadow': Param(0.5, 0.0, 1.0, 'unit', 's in [0, 1], hair-on-hair shadowing'),
+    'reflect': Param(1.0, 0.0, None, 'unit', 'rho_r, back-scattering weight of a hair'),
+    'transmit': Param(1.0, 0.0, None, 'unit', 'rho_t, forward-scattering weight of a hair'),
+    'surface_attenuation': Param(1.0, 0.0, 1.0, 'unit', 'd in [0, 1], darkening where the '
+                                 'skin turns from the light'),
+    'surface_cos_min': Param(0.0, None, None, 'free', 'w_min <= w_max, N.L where that '
+                             'darkening starts to fade'),
+    'surface_cos_max': Param(0.25, None, None, 'free', 'w_max, N.L where it has faded'),
+    'lift': Param(20.0, 0.0, 90.0, 'free', 'degrees in [0, 90]: with tangent_space "comb", '
+                  'the angle of the hair out of the skin'),
 }
 
-# Colour parameters: name -> default (sRGB 8-bit triple, or a float).
+# Colour parameters: name -> (default: an sRGB 8-bit triple or a float, doc). Fitted
+# clamped to [0, 1].
 COLOR_PARAMS = {
-    'hair_color': (209, 146, 117),
-    'skin_color': (255, 182, 193),
-    'specular_color': 1.0,
+    'hair_color': ((209, 146, 117), 'C_h, colour of the hair'),
+    'skin_color': ((255, 182, 193), 'C_s, colour of the skin'),
+    'specular_color': (1.0, 'C_p, colour of the hair highlight'),
 }
 
 GEOMETRY_PARAMS = ('length', 'radius_base', 'radius_tip')
 DEFAULT_TANGENT = (1.0, 1.0, 3.0)
 DEFAULT_HAIR_COUNT = 100
-TANGENT_SPACES = ('local', 'world')
+# local: T in the shading frame; world: T in world space; comb: T is a world-space comb
+# direction, projected into the skin and lifted out of it by "lift" degrees.
+TANGENT_SPACES = ('local', 'world', 'comb')
+DEFAULT_TANGENT_SPACE = 'local'
+
+
+def default_text(name):
+    """A parameter's default as the documentation tables write it."""
+    if name in COLOR_PARAMS:
+        d = COLOR_PARAMS[name][0]
+        return f'sRGB {d}' if isinstance(d, tuple) else f'{d:g}'
+    if name == 'hair_count':
+        return str(DEFAULT_HAIR_COUNT)
+    if name == 'tangent':
+        return '(' + ', '.join(f'{c:g}' for c in DEFAULT_TANGENT) + ')'
+    if name == 'tangent_space':
+        return DEFAULT_TANGENT_SPACE
+    d = FLOAT_PARAMS[name].default
+    return 'none' if d is None else f'{d:g}'
+
+
+ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent',
+                                                          'tangent_space')
 
 
 class FakeFurError(ValueError):

@@ -2,9 +2,9 @@
 
 The same scenes as ``scenes/dachshund_*.xml``, for users who script:
 
-    import sys; sys.path.insert(0, 'scenes')
     import mitsuba as mi; mi.set_variant('llvm_ad_rgb')
-    import fakefur_mi, dachshund
+    import fakefur_mi
+    from fakefur_mi.scenes import dachshund
     scene = mi.load_dict(dachshund.make_scene('fig4'))
 
 ``make_scene(name, **params)`` takes the parameters that the XML scene declares
@@ -25,6 +25,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 MESH = os.path.join(HERE, 'meshes', 'dachshund.ply')
 FLOOR_Y = -4.46  # just below the paws (the mesh spans y in [-4.449, 4.449])
 
+# The figures' coat density (calibration, README "The case study"): Table 1's
+# D = 1 (D A_h = 0.15) hides 14 % of the skin face-on under MODEL.md's opacity,
+# while the case study's figures are named by, and show, their fur colour.
+FIGURE_DENSITY = 1.0
+
 # Colours of the case study's figures, sRGB 8-bit (hair, skin).
 FIGURES = {
     'fig4': ((209, 146, 117), (255, 182, 193)),
@@ -43,7 +48,7 @@ IRRADIANCE = 0.3 * math.pi     # OpenGL diffuse light 0.3 -> irradiance 0.3 pi
 SCENES = {
     **{name: dict(colors=cols, origin=(1, 1, -45), target=(0, 0, 0), fov=42.0,
                   size=(640, 320), key_from=KEY_FROM, irradiance=IRRADIANCE,
-                  ambient=AMBIENT, floor=0.45, density=1.0)
+                  ambient=AMBIENT, floor=0.45, density=FIGURE_DENSITY)
        for name, cols in FIGURES.items()},
     # the head and shoulder against the sky: the silhouettes, where alpha -> 1
     'closeup': dict(colors=FIGURES['fig4'], origin=(22.0, 5.0, -15.0), target=(9.0, 1.8, 0.0),

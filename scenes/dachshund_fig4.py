@@ -1,11 +1,7 @@
 """Figure 4 of the case study: fur sRGB (209, 146, 117), skin sRGB (255, 182, 193).
 The dict-scene twin of dachshund_fig4.xml; see dachshund.py."""
 
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from dachshund import make_scene as _make_scene  # noqa: E402
+from fakefur_mi.scenes.dachshund import make_scene as _make_scene
 
 
 def make_scene(**params):

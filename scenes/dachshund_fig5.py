@@ -1,11 +1,7 @@
 """Figure 5 of the case study: fur sRGB (218, 165, 32), skin sRGB (255, 140, 0).
 The dict-scene twin of dachshund_fig5.xml; see dachshund.py."""
 
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from dachshund import make_scene as _make_scene  # noqa: E402
+from fakefur_mi.scenes.dachshund import make_scene as _make_scene
 
 
 def make_scene(**params):

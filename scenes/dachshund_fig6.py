@@ -1,11 +1,7 @@
 """Figure 6 of the case study: fur sRGB (244, 164, 96), skin sRGB (255, 182, 193).
 The dict-scene twin of dachshund_fig6.xml; see dachshund.py."""
 
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from dachshund import make_scene as _make_scene  # noqa: E402
+from fakefur_mi.scenes.dachshund import make_scene as _make_scene
 
 
 def make_scene(**params):

@@ -92,3 +92,16 @@ def eval_strand(e, l, t, prm):
     t = np.asarray(t, dtype=np.float64)
     fdir, psi_d, psi_s = reference_hair(e, l, t / np.linalg.norm(t), prm)
     return fdir[:, None] * (psi_d + psi_s)
+
+
+def comb_tangent(comb, n, lift_degrees):
+    """The combed hair direction (world frame): comb projected into the plane of the
+    unit normal n, normalised, lifted out of it by lift_degrees; n where the
+    projection vanishes."""
+    comb, n = np.asarray(comb, np.float64), np.asarray(n, np.float64)
+    t = comb - _dot(comb, n)[..., None] * n
+    norm = np.linalg.norm(t, axis=-1, keepdims=True)
+    a = math.radians(lift_degrees)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        h = math.cos(a) * t / norm + math.sin(a) * n
+    return np.where(norm > 1e-6, h, n)

@@ -47,7 +47,7 @@ def render(name, spp, seed):
     """The scene at RES, spp samples per pixel, in the active variant (numpy HxWx3)."""
     import mitsuba as mi
     import fakefur_mi  # noqa: F401
-    from fakefur_mi.cli import set_resolution
+    from fakefur_mi.scene import set_resolution
     scene = mi.load_file(scene_path(name))
     set_resolution(scene, RES)
     return np.array(mi.render(scene, spp=spp, seed=seed), dtype=np.float64)[..., :3]
@@ -64,7 +64,7 @@ def make_reference(name):
     sigma_block = np.stack([block_means(r) for r in runs]).std(axis=0, ddof=1)
     sigma_mean = float(runs.mean(axis=(1, 2, 3)).std(ddof=1))
     ref = render(name, REF_SPP, 999)
-    from fakefur_mi.cli import write_exr
+    from fakefur_mi.images import write_exr
     write_exr(reference_path(name), ref, {'scene': name, 'ref_spp': REF_SPP,
                                           'sigma_spp': SIGMA_SPP,
                                           'sigma_renders': SIGMA_RENDERS,

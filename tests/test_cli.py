@@ -29,7 +29,7 @@ def error_line(r):
 
 
 def test_render_writes_exr_and_png(tmp_path):
-    from fakefur_mi.cli import read_exr
+    from fakefur_mi.images import read_exr
     from PIL import Image
     out = tmp_path / 'sub' / 'fig4.exr'
     r = fakefur('render', SCENE, '-o', str(out), '--spp', '4', '--res', '48x24',
@@ -62,7 +62,7 @@ def test_render_defaults(tmp_path):
 
 
 def test_define_and_python_scene(tmp_path):
-    from fakefur_mi.cli import read_exr
+    from fakefur_mi.images import read_exr
     args = ['--spp', '8', '--res', '48x24', '--variant', 'llvm_ad_rgb']
     assert fakefur('render', SCENE, '-o', str(tmp_path / 'a.exr'), *args).returncode == 0
     r = fakefur('render', SCENE, '-o', str(tmp_path / 'b.exr'), '-D', 'density=30', *args)
@@ -81,17 +81,23 @@ def test_define_and_python_scene(tmp_path):
 
 
 BAD = [
-    (['render', 'no/such/scene.xml'], 'scene file "no/such/scene.xml" does not exist'),
+    (['render', 'no/such/scene.xml'], 'argument scene: "no/such/scene.xml" does not exist'),
     (['render', '{malformed}', '--variant', 'scalar_rgb'], 'cannot load'),
     (['render', SCENE, '--variant', 'llvm_ad_rbg'], 'unknown variant "llvm_ad_rbg"'),
-    (['render', SCENE, '-D', 'density'], 'bad -D "density": expected name=value'),
+    (['render', SCENE, '-D', 'density'], 'argument -D: bad value "density": expected name=value'),
     (['render', SCENE, '-D', 'densty=3'], 'the scene declares no parameter "densty"'),
     (['render', SCENE, '-D', 'density=-3'], '"density" must be >= 0, got a value of -3'),
-    (['render', SCENE, '--res', '64by32'], 'bad --res "64by32"'),
-    (['render', SCENE, '--spp', '0'], '--spp must be >= 1'),
-    (['render', SCENE, '-o', 'out.png'], 'must end in .exr'),
+    (['render', SCENE, '--res', '64by32'], 'argument --res: bad value "64by32"'),
+    (['render', SCENE, '--spp', '0'], 'argument --spp: must be >= 1, got 0'),
+    (['render', SCENE, '--spp', 'many'], 'argument --spp: expected a whole number, got "many"'),
+    (['render', SCENE, '-o', 'out.png'], 'argument -o/--output: "out.png" must end in .exr'),
+    (['render', SCENE, '--bogus'], 'unrecognized arguments: --bogus'),
+    (['paint'], "argument COMMAND: invalid choice: 'paint'"),
+    (['comb', SCENE, '-o', 'x.ply', '--comb', '1,2'], 'argument --comb: bad value "1,2"'),
+    (['comb', SCENE, '-o', 'x.ply'], 'must be an .obj, .ply or .serialized file'),
     (['render', SCENE, '-o', '/proc/fakefur/out.exr'], 'cannot write "/proc/fakefur/out.exr"'),
-    (['turntable', SCENE, '--frames', '1'], '--frames must be >= 2'),
+    (['turntable', SCENE, '--frames', '1'], 'argument --frames: must be >= 2, got 1'),
+    (['turntable', SCENE, '--fps', 'nan'], 'argument --fps: must be a number > 0, got nan'),
 ]
 
 

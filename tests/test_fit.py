@@ -15,7 +15,7 @@ START = {'hair_color': '0.3, 0.3, 0.3', 'density': '1.5', 'exponent': '12'}
 
 
 def render_target(mi, defines, spp=512, res=64):
-    from fakefur_mi.cli import load_scene
+    from fakefur_mi.scene import load_scene
     scene = load_scene(SCENE, dict(defines, res=str(res)))
     return np.array(mi.render(scene, spp=spp, seed=77))[..., :3]
 
@@ -40,7 +40,7 @@ def test_recovers_known_parameters(variant_llvm_ad_rgb):
 def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path):
     """A bitmap-textured hair colour: its texels are fitted, and written back."""
     import mitsuba as mi
-    from fakefur_mi.cli import write_exr
+    from fakefur_mi.images import write_exr
     from fakefur_mi.fit import fit, fitted_xml
     truth = np.zeros((2, 2, 3), np.float32)
     truth[0, :] = (0.7, 0.3, 0.1)  # rows: the upper and the lower half of the sphere
@@ -54,7 +54,7 @@ def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path):
         '</texture>')
     scene_path = str(tmp_path / 'map.xml')
     open(scene_path, 'w').write(xml)
-    from fakefur_mi.cli import load_scene
+    from fakefur_mi.scene import load_scene
     target = np.array(mi.render(load_scene(scene_path, {'map': str(tmp_path / 'truth.exr'),
                                                         'res': '48', 'density': '20'}),
                                 spp=256, seed=5))[..., :3]
@@ -81,7 +81,7 @@ def fakefur(*args, cwd=None):
 
 def test_fit_command(tmp_path):
     """fakefur fit writes a fitted scene that loads and renders what it fitted."""
-    from fakefur_mi.cli import write_exr
+    from fakefur_mi.images import write_exr
     import mitsuba as mi
     mi.set_variant('llvm_ad_rgb')
     import fakefur_mi  # noqa: F401
@@ -103,7 +103,7 @@ BAD = [
     (['{scene}', '{target}', '--params', 'hair_count'], '"hair_count" is not differentiable'),
     (['{scene}', '{target}', '--params', 'density', '--variant', 'scalar_rgb'],
      'fitting needs an AD variant'),
-    (['{scene}', 'nothere.exr', '--params', 'density'], 'target "nothere.exr" does not exist'),
+    (['{scene}', 'nothere.exr', '--params', 'density'], 'argument target: "nothere.exr" does not exist'),
 ]
 
 

@@ -19,7 +19,7 @@ FAILURES = os.path.join(R.HERE, 'failures')
 
 
 def write_failure(name, variant, test, comp):
-    from fakefur_mi.cli import write_exr, write_png
+    from fakefur_mi.images import write_exr, write_png
     os.makedirs(FAILURES, exist_ok=True)
     stem = os.path.join(FAILURES, f'{name}_{variant}')
     write_exr(stem + '_render.exr', test.astype(np.float32), {'scene': name})

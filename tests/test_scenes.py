@@ -1,17 +1,14 @@
 """The Dachshund mesh and the case-study scenes."""
 
 import os
-import sys
 
 import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, 'scenes')
-sys.path.insert(0, SCENES)
 
-import dachshund  # noqa: E402
-import make_dachshund  # noqa: E402
+from fakefur_mi.scenes import dachshund, make_dachshund  # noqa: E402
 
 NAMES = list(dachshund.SCENES)
 

@@ -2,7 +2,6 @@
 
 import math
 import os
-import sys
 
 import drjit as dr
 import mitsuba as mi
@@ -12,7 +11,6 @@ import pytest
 from fakefur_numpy import DEFAULTS, alpha, eval_strand
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, 'scenes'))
 
 
 @pytest.fixture
@@ -38,7 +36,7 @@ def test_grow_counts_and_places_roots(strands):
 
 def test_grow_follows_the_mesh_hair_direction(strands):
     """On the Dachshund, each root takes the interpolated vertex_hair direction."""
-    import dachshund
+    from fakefur_mi.scenes import dachshund
     mesh = mi.load_dict({'type': 'ply', 'filename': dachshund.MESH})
     st = strands.grow(mesh, 20.0, 0.3, 4e-4, 2e-4, seed=1)
     area = float(dr.slice(mesh.surface_area()))

@@ -110,9 +110,10 @@ import drjit as dr
 
 from .. import model
 from ..llvm import check_llvm
-from ..params import (COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT, FLOAT_PARAMS,
-                      GEOMETRY_PARAMS, FakeFurError, check_hair_count, check_range,
-                      check_surface_cos, check_tangent_space, srgb8_to_linear)
+from ..params import (COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT,
+                      DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError,
+                      check_hair_count, check_range, check_surface_cos, check_tangent_space,
+                      srgb8_to_linear)
 
 
 def texture_range(mi, tex):
@@ -138,7 +139,7 @@ def texture_range(mi, tex):
 
 def color_texture(mi, props, name):
     """The texture of colour parameter ``name``: given, or its (sRGB 8-bit) default."""
-    default = COLOR_PARAMS[name]
+    default = COLOR_PARAMS[name][0]
     if name in props:
         return props.get_texture(name)
     if isinstance(default, tuple):  # an sRGB 8-bit default
@@ -148,7 +149,7 @@ def color_texture(mi, props, name):
 
 def float_texture(mi, props, name):
     """The texture of float parameter ``name``; a given one's values range-checked."""
-    default, lo, hi = FLOAT_PARAMS[name]
+    default, lo, hi = FLOAT_PARAMS[name][:3]
     given = name in props
     tex = props.get_texture(name) if default is None else props.get_texture(name, default)
     if given:
@@ -183,10 +184,18 @@ def make_fakefur_class(mi):
                                    ', '.join(f'"{n}"' for n in missing))
             self.m_use_geometry = bool(geometry)
 
+            self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
+            check_tangent_space(self.m_tangent_space)
+            if 'lift' in props and self.m_tangent_space != 'comb':
+                raise FakeFurError('fakefur: "lift" applies only with tangent_space "comb" '
+                                   f'(this one is "{self.m_tangent_space}")')
+
             for name in FLOAT_PARAMS:
                 if name in GEOMETRY_PARAMS and not self.m_use_geometry:
                     continue
                 if name == 'hair_area' and self.m_use_geometry:
+                    continue
+                if name == 'lift' and self.m_tangent_space != 'comb':
                     continue
                 self.m_textures[name] = float_texture(mi, props, name)
 
@@ -199,8 +208,6 @@ def make_fakefur_class(mi):
             check_hair_count(float(n))
             self.m_hair_count = dr.opaque(mi.Float, float(n))
 
-            self.m_tangent_space = props.get('tangent_space', 'local')
-            check_tangent_space(self.m_tangent_space)
             self.m_tangent_tex = None
             self.m_tangent = None
             t = props.get('tangent', DEFAULT_TANGENT)
@@ -257,6 +264,8 @@ def make_fakefur_class(mi):
                 mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
             if self.m_tangent_space == 'world':
                 t = si.to_local(t)
+            elif self.m_tangent_space == 'comb':
+                t = model.comb_tangent(si.to_local(t), tx['lift'].eval_1(si, active))
             p.tangent = model.reference_tangent(t)
             return p
 

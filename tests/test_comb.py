@@ -1,0 +1,190 @@
+"""Hair direction on any mesh: tangent_space "comb" in the BSDF, and `fakefur comb`.
+
+tests/data/cow.obj is a third-party animal mesh of the common kind: positions and
+faces only, no UVs, no normals (the "cow" test model as shipped among pymeshlab's
+sample meshes).
+"""
+
+import os
+import subprocess
+import sys
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from fakefur_numpy import comb_tangent
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+COW = os.path.join(ROOT, 'tests', 'data', 'cow.obj')
+DACHSHUND_OBJ = os.path.join(ROOT, 'scenes', 'meshes', 'dachshund.obj')
+
+
+def read_obj(path):
+    v, f = [], []
+    for line in open(path):
+        if line.startswith('v '):
+            v.append([float(x) for x in line.split()[1:4]])
+        elif line.startswith('f '):
+            f.append([int(x.split('/')[0]) - 1 for x in line.split()[1:4]])
+    return np.array(v), np.array(f)
+
+
+def edges(f):
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def edge_angles(field, e):
+    c = np.clip(np.sum(field[e[:, 0]] * field[e[:, 1]], axis=1), -1, 1)
+    return np.degrees(np.arccos(c))
+
+
+@pytest.fixture(scope='module')
+def cow():
+    from fakefur_mi.comb import comb_field
+    v, f = read_obj(COW)
+    hair, normals = comb_field(v, f, comb=(0, 0, -1), lift=25.0)
+    return v, f, hair, normals
+
+
+def test_cow_is_the_common_case():
+    text = open(COW).read()
+    assert '\nvt ' not in text and '\nvn ' not in text  # positions and faces only
+
+
+def test_combed_field_is_unit_and_lifted(cow):
+    v, f, hair, n = cow
+    assert np.all(np.isfinite(hair))
+    assert np.allclose(np.linalg.norm(hair, axis=1), 1, atol=1e-9)
+    assert np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-9)
+    lift = np.degrees(np.arcsin(np.clip(np.sum(hair * n, axis=1), -1, 1)))
+    assert np.allclose(lift, 25.0, atol=1e-6)
+    # the normals are the surface's: each agrees with its faces' (area-weighted) normals
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    acc = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(acc, f[:, k], fn)
+    acc /= np.linalg.norm(acc, axis=1, keepdims=True)
+    assert np.median(np.sum(acc * n, axis=1)) > 0.99
+
+
+def test_combed_field_is_no_rougher_than_the_surface(cow):
+    """Between edge-connected vertices the hair turns less than the normals do."""
+    v, f, hair, n = cow
+    e = edges(f)
+    a_hair, a_norm = edge_angles(hair, e), edge_angles(n, e)
+    assert np.mean(a_hair) <= np.mean(a_norm), (np.mean(a_hair), np.mean(a_norm))
+    for q in (50, 90, 95):
+        assert np.percentile(a_hair, q) <= np.percentile(a_norm, q), q
+    # and the raw intent, projected without smoothing, is rougher than the result
+    from fakefur_mi.comb import intent_directions
+    d = intent_directions(v, comb=(0, 0, -1))
+    t = d - np.sum(d * n, axis=1, keepdims=True) * n
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    assert np.mean(edge_angles(t, e)) > np.mean(a_hair)
+
+
+def test_comb_follows_the_intent(cow):
+    """Combed head to tail: on the back the hair runs to the tail; down the legs."""
+    v, f, hair, n = cow
+    back = (n[:, 1] > 0.9) & (np.abs(v[:, 2]) < 0.4)
+    assert back.sum() > 20 and np.mean(hair[back, 2] < -0.7) > 0.95
+    legs = (v[:, 1] < v[:, 1].min() + 0.25 * np.ptp(v[:, 1])) & (np.abs(n[:, 1]) < 0.5)
+    assert legs.sum() > 50 and np.mean(hair[legs, 1] < -0.5) > 0.9
+    # away from a point: the hair points away from it
+    from fakefur_mi.comb import comb_field
+    nose = v[np.argmax(v[:, 2])]
+    h2, _ = comb_field(v, f, origin=nose, down=0.0)
+    far = np.linalg.norm(v - nose, axis=1) > 0.5
+    away = np.sum(h2 * (v - nose), axis=1) > 0
+    assert np.mean(away[far]) > 0.9
+
+
+def test_seams_and_hourglass_vertices():
+    """Vertices duplicated at UV seams get one direction; a vertex where two sheets
+    touch at a point (not manifold) is split for the solver, not refused."""
+    from fakefur_mi.comb import comb_field, read_mesh
+    mi.set_variant('scalar_rgb')
+    v, f, uv = read_mesh(DACHSHUND_OBJ)  # Mitsuba splits vertices at seams
+    assert uv is not None
+    hair, _ = comb_field(v, f, comb=(-1, 0, 0))
+    _, inverse = np.unique(v, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    for k in np.nonzero(np.bincount(inverse) > 1)[0][:50]:
+        same = hair[inverse == k]
+        assert np.allclose(same, same[0], atol=1e-12)
+    # two tetrahedra touching at the origin
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    v2 = np.concatenate([tet, -tet[1:]])
+    f2 = np.concatenate([tf, np.where(tf == 0, 0, tf + 3)[:, ::-1]])
+    h, n = comb_field(v2, f2, comb=(1, 1, 1), smooth=1.0)
+    assert np.all(np.isfinite(h)) and np.allclose(np.linalg.norm(h, axis=1), 1)
+
+
+def test_bad_comb_input():
+    from fakefur_mi.comb import CombError, comb_field
+    v, f = read_obj(COW)
+    for kwargs, message in (({'lift': 90.0}, r'"lift" must be in \[0, 90\)'),
+                            ({'down': -1.0}, r'"down" must be >= 0'),
+                            ({'smooth': 0.0}, r'"smooth" must be > 0'),
+                            ({'comb': (0, 0, 0)}, 'non-zero vector')):
+        with pytest.raises(CombError, match=message):
+            comb_field(v, f, **kwargs)
+    with pytest.raises(CombError, match='triangles of shape'):
+        comb_field(v, f[:, :2])
+
+
+# -- the BSDF's comb space ---------------------------------------------------------
+
+def point_interaction(n, wi_local):
+    """A one-point SurfaceInteraction with shading normal n (world) and local wi."""
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(*[float(c) for c in n]))
+    si.n = si.sh_frame.n
+    si.wi = mi.Vector3f(*[float(c) for c in wi_local])
+    return si
+
+
+def upper(rng, k):
+    d = rng.normal(size=(k, 3))
+    d[:, 2] = np.abs(d[:, 2]) + 0.05
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize('lift', [0.0, 20.0, 60.0])
+def test_comb_space_matches_world_space(variants_all_rgb, lift):
+    """tangent_space "comb" is the world tangent that the numpy twin's comb gives:
+    at random shading frames, and where the comb is along the normal (T = N)."""
+    rng = np.random.default_rng(int(lift) + 3)
+    k = 24
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    comb = np.array([0.3, -0.8, 0.5])
+    n[:3] = comb / np.linalg.norm(comb) * np.array([[1], [-1], [1]])  # the comb along N
+    t_world = comb_tangent(comb, n, lift)
+    e, l = upper(rng, k), upper(rng, k)
+    combed = mi.load_dict({'type': 'fakefur', 'density': 3.0, 'tangent_space': 'comb',
+                           'tangent': [float(c) for c in comb], 'lift': lift})
+    ctx = mi.BSDFContext()
+    for i in range(k):
+        world = mi.load_dict({'type': 'fakefur', 'density': 3.0, 'tangent_space': 'world',
+                              'tangent': [float(c) for c in t_world[i]]})
+        si = point_interaction(n[i], e[i])
+        wo = mi.Vector3f(*[float(c) for c in l[i]])
+        got = np.array(combed.eval(ctx, si, wo)).ravel()
+        want = np.array(world.eval(ctx, si, wo)).ravel()
+        assert np.all(want > 0)
+        assert np.allclose(got, want, rtol=2e-4, atol=1e-7), (i, got, want)
+
+
+def test_comb_space_from_xml(variant_llvm_ad_rgb):
+    bsdf = mi.load_string("""<bsdf version="3.0.0" type="fakefur">
+        <string name="tangent_space" value="comb"/>
+        <vector name="tangent" value="-1, 0, 0"/>
+        <float name="lift" value="30"/>
+    </bsdf>""")
+    params = mi.traverse(bsdf)
+    assert 'lift.value' in params.keys() and abs(params['lift.value'][0] - 30) < 1e-6
