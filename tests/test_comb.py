@@ -188,3 +188,93 @@ def test_comb_space_from_xml(variant_llvm_ad_rgb):
     </bsdf>""")
     params = mi.traverse(bsdf)
     assert 'lift.value' in params.keys() and abs(params['lift.value'][0] - 30) < 1e-6
+
+
+# -- renders: no per-triangle speckle ------------------------------------------------
+
+def cow_scene(shape, bsdf, integrator=None):
+    T = mi.ScalarTransform4f
+    return mi.load_dict({
+        'type': 'scene', 'integrator': integrator or {'type': 'path', 'max_depth': 4},
+        'sensor': {'type': 'perspective', 'fov': 35,
+                   'to_world': T().look_at(origin=[3.2, 0.6, 1.2], target=[0, -0.05, 0],
+                                           up=[0, 1, 0]),
+                   'film': {'type': 'hdrfilm', 'width': 128, 'height': 96}},
+        'cow': dict(shape, bsdf=bsdf),
+        'key': {'type': 'directional', 'direction': [-1, -1, -0.3], 'irradiance': 2.5},
+        'amb': {'type': 'constant', 'radiance': 0.3}})
+
+
+def test_combed_render_has_no_speckle(variant_llvm_ad_rgb, tmp_path):
+    """The structure a render has at the pixel scale, with the Monte Carlo noise taken
+    out (the mean product of the high-passed images of two independent renders):
+    the default local tangent on a mesh without UVs speckles; the combed field
+    (written by comb_mesh_file, or tangent_space "comb" in the BSDF) has a third
+    less. Pixels at occlusion edges (where the depth jumps) are left out: every
+    render has structure there. (Measured: local 0.096, combed 0.064, a constant
+    world tangent 0.023, a diffuse cow 0.028; what the combed coat has above the
+    diffuse cow is its highlight turning with the combed flow over a coarse mesh.)"""
+    from scipy import ndimage
+    from fakefur_mi.comb import comb_mesh_file
+    ply = str(tmp_path / 'cow.ply')
+    comb_mesh_file(COW, ply, comb=(0, 0, -1))
+    obj = {'type': 'obj', 'filename': COW}
+    combed = {'type': 'ply', 'filename': ply}
+    depth = np.array(mi.render(cow_scene(combed, {'type': 'diffuse'},
+                                         {'type': 'aov', 'aovs': 'd:depth'}), spp=16))[..., 0]
+    cow = depth > 0
+    jumps = np.abs(ndimage.laplace(np.where(cow, depth, 0.0))) > 0.05
+    mask = ndimage.binary_erosion(cow, iterations=2) & ~ndimage.binary_dilation(jumps)
+    assert mask.sum() > 1500
+
+    def structure(bsdf, shape):
+        scene = cow_scene(shape, bsdf)
+        hp = []
+        for seed in (1, 2):
+            y = np.array(mi.render(scene, spp=64, seed=seed)).mean(axis=2)
+            hp.append(y - ndimage.gaussian_filter(y, 1.0))
+        y = np.array(mi.render(scene, spp=64, seed=3)).mean(axis=2)
+        return np.sqrt(max(np.mean((hp[0] * hp[1])[mask]), 0.0)) / np.mean(y[mask])
+
+    fur = {'type': 'fakefur', 'density': 10.0}
+    local = structure(fur, obj)
+    constant = structure(dict(fur, tangent=[0.0, -0.3, -1.0], tangent_space='world'), obj)
+    field = structure(dict(fur, tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
+                           tangent_space='world'), combed)
+    comb_space = structure(dict(fur, tangent=[0.0, 0.0, -1.0], tangent_space='comb'), obj)
+    print(f'structure: local {local:.3f}, constant world {constant:.3f}, combed field '
+          f'{field:.3f}, comb space {comb_space:.3f}')
+    assert local > 3 * constant  # the speckle the issue reports
+    assert field < 0.75 * local and comb_space < 0.75 * local
+
+
+def fakefur_cli(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    return subprocess.run([sys.executable, '-m', 'fakefur_mi.cli', *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_comb_command(tmp_path):
+    """`fakefur comb` with its defaults writes a PLY that Mitsuba reads as vertex_hair,
+    with the user's umask."""
+    out = tmp_path / 'cow.ply'
+    old = os.umask(0o022)
+    try:
+        r = fakefur_cli('comb', COW, '-o', str(out), '--lift', '15')
+    finally:
+        os.umask(old)
+    assert r.returncode == 0, r.stderr
+    assert 'along -0' not in r.stderr and 'along 0,0,-1' in r.stderr  # the default comb
+    assert (os.stat(out).st_mode & 0o777) == 0o644
+    assert not [f for f in os.listdir(tmp_path) if f.startswith('.fakefur-')]
+    mi.set_variant('scalar_rgb')
+    mesh = mi.load_dict({'type': 'ply', 'filename': str(out)})
+    assert mesh.has_attribute('vertex_hair')
+    p = mi.traverse(mesh)
+    n = np.array(p['vertex_normals']).reshape(-1, 3)
+    h = np.array(mesh.attribute_buffer('vertex_hair')).reshape(-1, 3)
+    assert len(h) == 2904
+    lift = np.degrees(np.arcsin(np.clip(np.sum(n * h, axis=1), -1, 1)))
+    assert np.allclose(lift, 15, atol=0.05)  # float32 in the file
+    r = fakefur_cli('comb', str(tmp_path / 'none.obj'), '-o', str(out))
+    assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'does not exist' in r.stderr

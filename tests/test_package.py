@@ -1,0 +1,78 @@
+"""A package, not a checkout: a wheel installed into a fresh virtual environment.
+
+Builds the wheel, installs it (the base install, no extras) into a new venv and
+runs the installed ``fakefur`` from a folder outside the checkout: the default
+scene renders (its scene and mesh come from the package), ``fakefur fit`` names
+the extra it needs before doing any work, and the ``mitsuba`` entry point is
+declared. Slow (a venv and an install from pip's cache): about a minute.
+"""
+
+import os
+import subprocess
+import sys
+import venv
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run(cmd, **kw):
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, **kw)
+    assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
+    return r
+
+
+@pytest.fixture(scope='module')
+def installed(tmp_path_factory):
+    base = tmp_path_factory.mktemp('pkg')
+    dist = base / 'dist'
+    run([sys.executable, '-m', 'pip', 'wheel', '--no-deps', '-q', '-w', str(dist), ROOT])
+    wheels = list(dist.glob('fakefur_mi-*.whl'))
+    assert len(wheels) == 1
+    env_dir = base / 'venv'
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / 'bin' / 'python'
+    run([str(py), '-m', 'pip', 'install', '-q', str(wheels[0])])
+    return base, env_dir
+
+
+def test_wheel_ships_the_scenes(installed):
+    import zipfile
+    base, _ = installed
+    names = zipfile.ZipFile(next((base / 'dist').glob('*.whl'))).namelist()
+    for f in ('fakefur_mi/scenes/dachshund_fig4.xml', 'fakefur_mi/scenes/dachshund.py',
+              'fakefur_mi/scenes/meshes/dachshund.ply', 'fakefur_mi/scenes/make_dachshund.py'):
+        assert f in names, f
+    assert not [n for n in names if n.startswith('scenes/') or n.startswith('tests/')]
+
+
+def test_installed_render_from_anywhere(installed, tmp_path):
+    base, env_dir = installed
+    clean = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'VIRTUAL_ENV')}
+    r = run([str(env_dir / 'bin' / 'fakefur'), 'render', '--res', '48x24', '--spp', '4'],
+            cwd=tmp_path, env=clean)
+    assert 'renders/dachshund_fig4.exr' in r.stderr
+    from fakefur_mi.images import read_exr
+    img, header = read_exr(str(tmp_path / 'renders' / 'dachshund_fig4.exr'))
+    assert img.shape == (24, 48, 3) and np.all(np.isfinite(img)) and img.mean() > 0.02
+    assert str(env_dir) in header['fakefur_scene']  # the installed copy, not the checkout
+    # the fit names its extra before doing any work
+    out = tmp_path / 'fit'
+    r = subprocess.run([str(env_dir / 'bin' / 'fakefur'), 'fit', header['fakefur_scene'],
+                        str(tmp_path / 'renders' / 'dachshund_fig4.png'), '--params',
+                        'density', '-o', str(out / 'f.xml')], cwd=tmp_path, env=clean,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == (
+        'fakefur: error: fakefur fit draws its plot with matplotlib, which is not '
+        'installed: pip install "fakefur_mi[fit]"')
+    assert 'fit' not in os.listdir(tmp_path)
+    # the entry point that Mitsuba 3.10 uses, and what it does
+    code = ('import importlib.metadata as m, mitsuba as mi; '
+            'ep = [e for e in m.entry_points(group="mitsuba") if e.name == "fakefur"]; '
+            'assert len(ep) == 1, ep; mi.set_variant("scalar_rgb"); ep[0].load()(); '
+            'print(mi.load_dict({"type": "fakefur"}))')
+    r = run([str(env_dir / 'bin' / 'python'), '-c', code], cwd=tmp_path, env=clean)
+    assert r.stdout.startswith('FakeFur[')
