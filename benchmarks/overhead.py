@@ -9,29 +9,19 @@ ratio fakefur / diffuse.
 """
 
 import argparse
-import platform
 import statistics
 import time
 
 import drjit as dr
 import mitsuba as mi
 
+from common import machine, sphere_scene
+
 
 def scene(bsdf, res, spp):
-    return {
-        'type': 'scene',
-        'integrator': {'type': 'path', 'max_depth': 8},
-        'sensor': {
-            'type': 'perspective', 'fov': 30,
-            'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 4.5], target=[0, 0, 0],
-                                                       up=[0, 1, 0]),
-            'film': {'type': 'hdrfilm', 'width': res, 'height': res},
-            'sampler': {'type': 'independent', 'sample_count': spp},
-        },
-        'sphere': {'type': 'sphere', 'bsdf': bsdf},
+    return sphere_scene(bsdf, res, spp, lights={
         'sun': {'type': 'directional', 'direction': [-1, -1, -1], 'irradiance': 3.0},
-        'sky': {'type': 'constant', 'radiance': 0.3},
-    }
+        'sky': {'type': 'constant', 'radiance': 0.3}})
 
 
 def main():
@@ -63,9 +53,8 @@ def main():
             dr.sync_thread()
             times[k].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f'machine: {platform.machine()} {platform.processor() or ""}, '
-          f'{__import__("os").cpu_count()} cores; variant {args.variant}; '
-          f'{args.res}x{args.res}, {args.spp} spp, {args.runs} alternating runs')
+    print(f'machine: {machine()}; {args.res}x{args.res}, {args.spp} spp, {args.runs} '
+          'alternating runs')
     for k in scenes:
         print(f'{k:8s} median {med[k] * 1000:8.1f} ms  (min {min(times[k]) * 1000:.1f}, '
               f'max {max(times[k]) * 1000:.1f})')

@@ -13,13 +13,14 @@ and the time per render.
 """
 
 import argparse
-import platform
 import statistics
 import time
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+
+from common import machine, sphere_scene
 
 FUR = {'type': 'fakefur', 'ks': 0.8, 'kd': 0.2, 'exponent': 100.0, 'density': 20.0,
        'hair_area': 0.3, 'tangent': [0, 1, 0.4], 'tangent_space': 'world'}
@@ -53,17 +54,9 @@ def make_cosine_class():
 
 def scene(bsdf_type, res):
     bsdf = dict(FUR, type=bsdf_type)
-    return mi.load_dict({
-        'type': 'scene',
-        'integrator': {'type': 'path', 'max_depth': 2},
-        'sensor': {'type': 'perspective', 'fov': 30,
-                   'to_world': mi.ScalarTransform4f().look_at(origin=[0, 0, 4.5],
-                                                              target=[0, 0, 0], up=[0, 1, 0]),
-                   'film': {'type': 'hdrfilm', 'width': res, 'height': res},
-                   'sampler': {'type': 'independent', 'sample_count': 4}},
-        'sphere': {'type': 'sphere', 'bsdf': bsdf},
-        'sky': {'type': 'envmap', 'bitmap': sky_bitmap()},
-    })
+    return mi.load_dict(sphere_scene(bsdf, res, spp=4, max_depth=2,
+                                     lights={'sky': {'type': 'envmap',
+                                                     'bitmap': sky_bitmap()}}))
 
 
 def sky_bitmap():
@@ -93,8 +86,7 @@ def main():
     ref = np.array(mi.render(scenes['mixture'], spp=args.ref_spp, seed=10 ** 6))
     t_ref = time.perf_counter() - t0
     norm = np.sqrt(np.mean(ref ** 2))
-    print(f'machine: {platform.machine()}, {__import__("os").cpu_count()} cores; '
-          f'variant {args.variant}; {args.res}x{args.res}; reference {args.ref_spp} spp '
+    print(f'machine: {machine()}; {args.res}x{args.res}; reference {args.ref_spp} spp '
           f'({t_ref:.1f} s)')
     print(f'{"spp":>5} {"mixture rRMSE":>14} {"cosine rRMSE":>13} {"cosine/mixture":>15} '
           f'{"t mixture":>10} {"t cosine":>9}')

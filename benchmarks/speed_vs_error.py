@@ -27,6 +27,8 @@ import time
 
 import numpy as np
 
+from common import sphere_scene
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 OUT = os.path.join(HERE, 'results')
@@ -51,20 +53,8 @@ def fur_bsdf(density, length, rb, rt, tangent, world):
 def sphere_case(mi, density, distance=4.5, res=(256, 256), coat=None):
     coat = coat or dict(length=0.08, rb=1e-4, rt=5e-5)
     bsdf = fur_bsdf(density, coat['length'], coat['rb'], coat['rt'], (1, 1, 3), False)
-    scene = {
-        'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 2},
-        # seen from -y, up +z: Mitsuba's sphere has its poles (where its frame
-        # degenerates, dp/du = 0) at +-z, so the view centre is on the equator
-        'sensor': {'type': 'perspective', 'fov': 30,
-                   'to_world': mi.ScalarTransform4f().look_at(
-                       origin=[0, -distance, 0], target=[0, 0, 0], up=[0, 0, 1]),
-                   'film': {'type': 'hdrfilm', 'width': res[0], 'height': res[1]},
-                   'sampler': {'type': 'independent', 'sample_count': 16}},
-        'ball': {'type': 'sphere', 'bsdf': bsdf},
-        'key': {'type': 'directional', 'direction': [1.0, -1.0, -1.0],  # from the viewer's
-                'irradiance': 0.3 * math.pi},                          # upper right
-        'ambient': {'type': 'constant', 'radiance': 0.3},
-    }
+    # seen from -y, up +z: the view centre is on the equator, away from the poles
+    scene = sphere_scene(bsdf, res, origin=(0, -distance, 0), up=(0, 0, 1), max_depth=2)
     return {'name': 'sphere', 'scene': scene, 'key': 'ball', 'coat': coat,
             'density': density, 'tangent': (1, 1, 3)}
 

@@ -23,12 +23,12 @@ import os
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MESH = os.path.join(HERE, 'meshes', 'dachshund.ply')
-FLOOR_Y = -4.46  # just below the paws (the mesh spans y in [-4.449, 4.449])
+FLOOR_Y = -4.73  # just below the paws (the mesh spans y in [-4.717, 4.717])
 
 # The figures' coat density (calibration, README "The case study"): Table 1's
 # D = 1 (D A_h = 0.15) hides 14 % of the skin face-on under MODEL.md's opacity,
 # while the case study's figures are named by, and show, their fur colour.
-FIGURE_DENSITY = 1.0
+FIGURE_DENSITY = 20.0
 
 # Colours of the case study's figures, sRGB 8-bit (hair, skin).
 FIGURES = {
@@ -51,14 +51,14 @@ SCENES = {
                   ambient=AMBIENT, floor=0.45, density=FIGURE_DENSITY)
        for name, cols in FIGURES.items()},
     # the head and shoulder against the sky: the silhouettes, where alpha -> 1
-    'closeup': dict(colors=FIGURES['fig4'], origin=(22.0, 5.0, -15.0), target=(9.0, 1.8, 0.0),
+    'closeup': dict(colors=FIGURES['fig4'], origin=(22.0, 6.0, -15.0), target=(9.0, 2.5, 0.0),
                     fov=40.0, size=(640, 400), key_from=KEY_FROM, irradiance=IRRADIANCE,
-                    ambient=AMBIENT, floor=0.45, density=10.0),
+                    ambient=AMBIENT, floor=0.45, density=FIGURE_DENSITY),
     # lit from behind and above, across the hair: the coat's forward scattering
     # makes a rim of light along the back and the head
     'backlit': dict(colors=FIGURES['fig4'], origin=(1, 14, -43), target=(0, 0, 0), fov=42.0,
                     size=(640, 320), key_from=(0.0, 0.6, 1.0), irradiance=6 * IRRADIANCE,
-                    ambient=AMBIENT / 4, floor=0.1, density=10.0),
+                    ambient=AMBIENT / 4, floor=0.1, density=FIGURE_DENSITY),
 }
 
 

@@ -7,7 +7,7 @@
       Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
       directional irradiance of 0.3 pi (here x6, the ambient / 4, a dark floor). Same scene as dachshund.make_scene('backlit'). -->
 <scene version="3.0.0">
-    <default name="density" value="10"/>
+    <default name="density" value="20"/>
 
     <integrator type="path">
         <integer name="max_depth" value="6"/>
@@ -50,7 +50,7 @@
         <transform name="to_world">
             <scale value="500"/>
             <rotate x="1" angle="-90"/>
-            <translate y="-4.46"/>
+            <translate y="-4.73"/>
         </transform>
         <bsdf type="diffuse">
             <rgb name="reflectance" value="0.1"/>

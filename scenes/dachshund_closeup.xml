@@ -7,7 +7,7 @@
       Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
       directional irradiance of 0.3 pi. Same scene as dachshund.make_scene('closeup'). -->
 <scene version="3.0.0">
-    <default name="density" value="10"/>
+    <default name="density" value="20"/>
 
     <integrator type="path">
         <integer name="max_depth" value="6"/>
@@ -16,7 +16,7 @@
     <sensor type="perspective" id="sensor">
         <float name="fov" value="40"/>
         <transform name="to_world">
-            <lookat origin="22, 5, -15" target="9, 1.8, 0" up="0, 1, 0"/>
+            <lookat origin="22, 6, -15" target="9, 2.5, 0" up="0, 1, 0"/>
         </transform>
         <sampler type="independent">
             <integer name="sample_count" value="256"/>
@@ -50,7 +50,7 @@
         <transform name="to_world">
             <scale value="500"/>
             <rotate x="1" angle="-90"/>
-            <translate y="-4.46"/>
+            <translate y="-4.73"/>
         </transform>
         <bsdf type="diffuse">
             <rgb name="reflectance" value="0.45"/>

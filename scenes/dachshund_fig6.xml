@@ -1,12 +1,14 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!--  Figure 6 of the case study: fur sRGB (244, 164, 96), skin sRGB (255, 182, 193).
       Table 1 of the case study: hair area 0.15, 100 hairs, Kd 0.5, Ks 0.5, Kd_skin 1.0;
+      density 20, the figures' calibrated coat (README, "The case study"); Table 1's
+      density 1 literally is -D density=1.
       the hair direction comes from the mesh (vertex_hair, world space).
       Colours are the sRGB 8-bit values decoded to linear (colour-science).
       Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
       directional irradiance of 0.3 pi. Same scene as dachshund.make_scene('fig6'). -->
 <scene version="3.0.0">
-    <default name="density" value="1"/>
+    <default name="density" value="20"/>
 
     <integrator type="path">
         <integer name="max_depth" value="6"/>
@@ -49,7 +51,7 @@
         <transform name="to_world">
             <scale value="500"/>
             <rotate x="1" angle="-90"/>
-            <translate y="-4.46"/>
+            <translate y="-4.73"/>
         </transform>
         <bsdf type="diffuse">
             <rgb name="reflectance" value="0.45"/>

@@ -75,78 +75,107 @@ def rot_z(angle):
 
 # -- the dog: parts, each a distance function and a hair flow ---------------------
 
-LEGS = [(0.78, 0.15), (0.78, -0.15), (-0.86, 0.14), (-0.86, -0.14)]
-TAIL = [(-1.13, 0.64), (-1.45, 0.74), (-1.78, 0.90)]
+# Front legs: (x, z) of the shoulder; hind legs: (x, z) of the hip.
+FRONT_LEGS = [(0.66, 0.135), (0.66, -0.135)]
+HIND_LEGS = [(-0.80, 0.14), (-0.80, -0.14)]
+TAIL = [(-1.10, 0.68), (-1.42, 0.80), (-1.74, 0.86)]
 
 
 def parts():
     """[(name, sdf(p), flow(p, n))]: the body parts and the world-space hair flow
-    each would give (before projection into the skin)."""
+    each would give (before projection into the skin).
+
+    A standard Dachshund: a long back (withers to croup about 2.5 times the height
+    at the withers), short legs, a deep chest that reaches below the elbows with
+    the keel of the breastbone standing out in front, a tucked-up belly, muscled
+    thighs, a long head with a slight stop between skull and muzzle, long
+    drooping ears and a tail that tapers from a thick root.
+    """
     out = []
 
+    def down_flow(n, back=-1.0, down=0.9):
+        # along the body to the tail, turning down over the flanks and belly
+        d = np.clip(1.0 - n[..., 1], 0.0, 2.0)
+        return np.stack([back * np.ones_like(d), -down * d, np.zeros_like(d)], axis=-1)
+
     def torso(p):
-        d = sd_round_cone(p, (-1.0, 0.60, 0.0), (0.80, 0.57, 0.0), 0.255, 0.29)
-        chest = sd_ellipsoid(p, (0.62, 0.46, 0.0), (0.36, 0.30, 0.27))
-        return smooth_union(d, chest, 0.12)
+        back = sd_round_cone(p, (-0.92, 0.63, 0.0), (0.72, 0.66, 0.0), 0.225, 0.235)
+        chest = sd_ellipsoid(p, (0.48, 0.53, 0.0), (0.40, 0.255, 0.23))
+        keel = sd_ellipsoid(p, (0.80, 0.49, 0.0), (0.13, 0.17, 0.11))
+        tuck = sd_round_cone(p, (-0.55, 0.60, 0.0), (0.20, 0.49, 0.0), 0.15, 0.205)
+        d = smooth_union(back, chest, 0.14)
+        d = smooth_union(d, keel, 0.08)
+        return smooth_union(d, tuck, 0.10)
 
-    def torso_flow(p, n):
-        # along the back to the tail, turning down over the flanks and belly
-        down = np.clip(1.0 - n[..., 1], 0.0, 2.0)
-        return np.stack([-np.ones_like(down), -0.9 * down, np.zeros_like(down)], axis=-1)
-
-    out.append(('torso', torso, torso_flow))
+    out.append(('torso', torso, lambda p, n: down_flow(n)))
 
     def neck(p):
-        return sd_round_cone(p, (0.88, 0.62, 0.0), (1.19, 0.88, 0.0), 0.21, 0.16)
+        return sd_round_cone(p, (0.80, 0.70, 0.0), (1.10, 0.97, 0.0), 0.185, 0.125)
 
     def neck_flow(p, n):
-        axis = np.array([-0.29, -0.24, 0.0])
-        return np.broadcast_to(axis / np.linalg.norm(axis), p.shape) + \
-            np.stack([0 * n[..., 0], -0.5 * np.clip(1 - n[..., 1], 0, 2), 0 * n[..., 2]], -1)
+        axis = np.array([-0.30, -0.27, 0.0])
+        return np.broadcast_to(axis / np.linalg.norm(axis), p.shape) + down_flow(n, 0.0, 0.5)
 
     out.append(('neck', neck, neck_flow))
 
     def head(p):
-        skull = sd_ellipsoid(p, (1.29, 0.93, 0.0), (0.19, 0.17, 0.16))
-        snout = sd_round_cone(p, (1.36, 0.90, 0.0), (1.73, 0.81, 0.0), 0.125, 0.062)
-        nose = sd_ellipsoid(p, (1.755, 0.815, 0.0), (0.05, 0.045, 0.05))
-        jaw = sd_round_cone(p, (1.32, 0.84, 0.0), (1.66, 0.77, 0.0), 0.10, 0.05)
-        return smooth_union(smooth_union(smooth_union(skull, snout, 0.08), nose, 0.03),
-                            jaw, 0.05)
+        skull = sd_ellipsoid(p, (1.20, 1.04, 0.0), (0.18, 0.135, 0.125))
+        brow = sd_ellipsoid(p, (1.33, 1.04, 0.0), (0.07, 0.06, 0.085))
+        muzzle = sd_round_cone(p, (1.37, 0.975, 0.0), (1.71, 0.925, 0.0), 0.082, 0.048)
+        nose = sd_ellipsoid(p, (1.735, 0.935, 0.0), (0.04, 0.035, 0.04))
+        jaw = sd_round_cone(p, (1.24, 0.93, 0.0), (1.62, 0.88, 0.0), 0.075, 0.035)
+        d = smooth_union(skull, brow, 0.04)
+        d = smooth_union(d, muzzle, 0.035)   # a small radius keeps the stop
+        d = smooth_union(d, nose, 0.02)
+        return smooth_union(d, jaw, 0.05)
 
     def head_flow(p, n):
         # from the nose back over the head, down the cheeks
         side = np.clip(np.abs(n[..., 2]), 0, 1)
-        return np.stack([-np.ones_like(side), 0.18 - 0.6 * side - 0.4 * (n[..., 1] < 0),
+        return np.stack([-np.ones_like(side), 0.15 - 0.6 * side - 0.4 * (n[..., 1] < 0),
                          np.zeros_like(side)], axis=-1)
 
     out.append(('head', head, head_flow))
 
     for sign in (1.0, -1.0):
-        rot = rot_x(sign * 0.22) @ rot_z(-0.25)
+        rot = rot_x(sign * 0.18) @ rot_z(-0.22)
 
         def ear(p, sign=sign, rot=rot):
-            return sd_ellipsoid(p, (1.20, 0.77, sign * 0.175), (0.10, 0.21, 0.028), rot)
+            return sd_ellipsoid(p, (1.13, 0.86, sign * 0.148), (0.095, 0.215, 0.024), rot)
 
         def ear_flow(p, n):
-            return np.broadcast_to(np.array([-0.25, -1.0, 0.0]), p.shape)
+            return np.broadcast_to(np.array([-0.22, -1.0, 0.0]), p.shape)
 
         out.append((f'ear{"L" if sign > 0 else "R"}', ear, ear_flow))
 
-    for i, (x, z) in enumerate(LEGS):
-        def leg(p, x=x, z=z):
-            d = sd_round_cone(p, (x, 0.46, z), (x + 0.02, 0.08, z * 1.05), 0.10, 0.068)
-            paw = sd_ellipsoid(p, (x + 0.06, 0.045, z * 1.05), (0.10, 0.05, 0.075))
-            return smooth_union(d, paw, 0.05)
+    def leg_flow(p, n):
+        return np.broadcast_to(np.array([-0.15, -1.0, 0.0]), p.shape)
 
-        def leg_flow(p, n):
-            return np.broadcast_to(np.array([-0.15, -1.0, 0.0]), p.shape)
+    for i, (x, z) in enumerate(FRONT_LEGS):
+        def front_leg(p, x=x, z=z):
+            upper = sd_round_cone(p, (x, 0.44, z), (x + 0.03, 0.26, z * 1.03), 0.095, 0.072)
+            fore = sd_round_cone(p, (x + 0.03, 0.26, z * 1.03), (x + 0.07, 0.075, z * 1.08),
+                                 0.066, 0.055)
+            paw = sd_ellipsoid(p, (x + 0.11, 0.04, z * 1.1), (0.092, 0.042, 0.066))
+            return smooth_union(smooth_union(upper, fore, 0.04), paw, 0.04)
 
-        out.append((f'leg{i}', leg, leg_flow))
+        out.append((f'leg{i}', front_leg, leg_flow))
+
+    for i, (x, z) in enumerate(HIND_LEGS):
+        def hind_leg(p, x=x, z=z):
+            thigh = sd_ellipsoid(p, (x, 0.48, z), (0.19, 0.19, 0.095), rot_z(0.5))
+            shin = sd_round_cone(p, (x - 0.02, 0.36, z), (x - 0.13, 0.18, z), 0.085, 0.052)
+            hock = sd_round_cone(p, (x - 0.13, 0.18, z), (x - 0.09, 0.07, z), 0.05, 0.048)
+            paw = sd_ellipsoid(p, (x - 0.04, 0.04, z), (0.085, 0.04, 0.062))
+            d = smooth_union(thigh, shin, 0.06)
+            return smooth_union(smooth_union(d, hock, 0.03), paw, 0.035)
+
+        out.append((f'leg{i + 2}', hind_leg, leg_flow))
 
     def tail(p):
-        d = sd_round_cone(p, (*TAIL[0], 0.0), (*TAIL[1], 0.0), 0.075, 0.048)
-        return np.minimum(d, sd_round_cone(p, (*TAIL[1], 0.0), (*TAIL[2], 0.0), 0.048, 0.022))
+        d = sd_round_cone(p, (*TAIL[0], 0.0), (*TAIL[1], 0.0), 0.07, 0.042)
+        return smooth_union(d, sd_round_cone(p, (*TAIL[1], 0.0), (*TAIL[2], 0.0), 0.042,
+                                             0.014), 0.02)
 
     def tail_flow(p, n):
         a, b = np.array([*TAIL[0], 0.0]), np.array([*TAIL[2], 0.0])
@@ -234,8 +263,8 @@ def uv_coordinates(v):
 def build():
     from skimage.measure import marching_cubes
     parts_list = parts()
-    lo = np.array([-1.95, -0.06, -0.46])
-    hi = np.array([1.86, 1.18, 0.46])
+    lo = np.array([-1.88, -0.04, -0.36])
+    hi = np.array([1.82, 1.22, 0.36])
     shape = np.ceil((hi - lo) / VOXEL).astype(int) + 1
     axes = [lo[i] + VOXEL * np.arange(shape[i]) for i in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1)

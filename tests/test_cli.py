@@ -65,7 +65,7 @@ def test_define_and_python_scene(tmp_path):
     from fakefur_mi.images import read_exr
     args = ['--spp', '8', '--res', '48x24', '--variant', 'llvm_ad_rgb']
     assert fakefur('render', SCENE, '-o', str(tmp_path / 'a.exr'), *args).returncode == 0
-    r = fakefur('render', SCENE, '-o', str(tmp_path / 'b.exr'), '-D', 'density=30', *args)
+    r = fakefur('render', SCENE, '-o', str(tmp_path / 'b.exr'), '-D', 'density=1', *args)
     assert r.returncode == 0, r.stderr
     py = os.path.join(ROOT, 'scenes', 'dachshund_fig4.py')
     r = fakefur('render', py, '-o', str(tmp_path / 'c.exr'), *args)
@@ -73,9 +73,10 @@ def test_define_and_python_scene(tmp_path):
     a, _ = read_exr(str(tmp_path / 'a.exr'))
     b, hb = read_exr(str(tmp_path / 'b.exr'))
     c, _ = read_exr(str(tmp_path / 'c.exr'))
-    assert hb['fakefur_defines'] == 'density=30'
-    dog = a.mean(axis=2) > 0  # a denser coat hides the (brighter) skin: the dog darkens
-    assert b.mean() < 0.9 * a.mean()
+    assert hb['fakefur_defines'] == 'density=1'
+    dog = a.mean(axis=2) > 0
+    # Table 1's sparse coat (-D density=1) shows the (brighter) skin: the dog brightens
+    assert b.mean() > 1.1 * a.mean()
     assert np.allclose(a, c, atol=1e-6) or abs(a.mean() - c.mean()) < 0.01 * a.mean()
     assert dog.any()
 

@@ -76,6 +76,63 @@ def test_mesh_is_a_dachshund(mesh):
     assert p['y'][nose] > 0.0
 
 
+def profile(p, xs, half=0.5):
+    """(top, bottom) of the mid-plane (|z| < 0.3) slice at each x, and its width."""
+    x, y, z = p['x'], p['y'], p['z']
+    out = []
+    for x0 in xs:
+        m = (np.abs(z) < 0.3) & (np.abs(x - x0) < half)
+        out.append((y[m].max(), y[m].min(), 2 * np.abs(z[np.abs(x - x0) < half]).max()))
+    return np.array(out)
+
+
+def test_mesh_has_dachshund_anatomy(mesh):
+    """The breed's proportions, measured on the mesh (scene units, nose at +x)."""
+    p, _ = mesh
+    ground = p['y'].min()
+    trunk = profile(p, np.arange(-8.0, 6.5, 1.0))
+    withers = trunk[:, 0].max() - ground
+    # a long back: croup to withers more than twice the height at the withers
+    back = p['x'][(np.abs(p['z']) < 0.3) & (p['y'] > ground + 0.8 * withers)]
+    back = back[back < 7]
+    assert (back.max() - back.min()) > 2.0 * withers
+    # short legs, deep chest: the chest reaches to about a third of the height
+    chest_bottom = trunk[8:13, 1].min()  # x = 0 .. 4
+    clearance = chest_bottom - ground
+    assert 0.2 * withers < clearance < 0.4 * withers
+    # the belly tucked up behind the chest; the keel of the breastbone in front
+    belly_bottom = trunk[1:5, 1].min()  # x = -7 .. -4
+    assert belly_bottom > chest_bottom + 0.6
+    front = p['x'][(np.abs(p['z']) < 0.3) & (p['y'] > chest_bottom) &
+                   (p['y'] < chest_bottom + 0.3 * withers)]
+    legs = p['x'][(p['y'] < ground + 0.5) & (p['x'] > 0)]
+    assert front.max() > legs.max() - 0.3  # the chest stands as far forward as the paws
+    # a long head with a stop: the skull's top drops steeply to the muzzle, which
+    # then slopes gently to the nose
+    head = profile(p, [9.5, 11.0, 12.0, 13.0, 14.0])[:, 0]
+    steep = head[1] - head[2]
+    gentle = (head[2] - head[4]) / 2
+    assert steep > 2 * gentle and gentle > 0
+    assert p['x'].max() - 8.0 > 0.2 * (p['x'].max() - p['x'].min())  # the head: a fifth
+    # long drooping ears: from the skull down to below the jaw
+    ear = (p['x'] > 8.4) & (p['x'] < 10.4) & (np.abs(p['z']) > 1.2)
+    assert p['y'][ear].min() < profile(p, [12.0])[0, 1] - 0.5
+    # thighs: the hind quarters are wider than the waist
+    waist = profile(p, [-4.0])[0, 2]
+    hips = 2 * np.abs(p['z'][(np.abs(p['x'] + 6.5) < 1.0) & (p['y'] < 0.5)]).max()
+    assert hips > waist
+    # paws: each leg ends wider (front to back) than its shank
+    low = p['y'] < ground + 0.3
+    shank = (p['y'] > ground + 1.2) & (p['y'] < ground + 1.6)
+    for side in (p['x'] > 0, p['x'] < 0):
+        for zs in (p['z'] > 0, p['z'] < 0):
+            m = side & zs
+            assert np.ptp(p['x'][m & low]) > 1.2 * np.ptp(p['x'][m & shank])
+    # a tapering tail
+    tail = profile(p, [-10.5, -12.0, -13.5])[:, 2]
+    assert tail[0] > tail[1] > tail[2] and tail[2] < 0.5 * tail[0]
+
+
 def test_normals_uvs_hair(mesh):
     p, _ = mesh
     n = np.stack([p['nx'], p['ny'], p['nz']], 1)
@@ -101,7 +158,7 @@ def test_hair_flows_like_a_coat(mesh):
     assert np.mean(h[legs, 1] < -0.5) > 0.9  # down the legs
     head_top = (x > 9.5) & (x < 11.5) & (n_y > 0.9)
     assert head_top.sum() > 10 and np.mean(h[head_top, 0] < -0.7) > 0.9  # nose -> back
-    ear = (x > 8) & (x < 11) & (np.abs(p['z']) > 1.55) & (y < 1.0) & (y > -1.0)
+    ear = (x > 8.4) & (x < 10.4) & (np.abs(p['z']) > 1.2) & (y < 3.0) & (y > 0.3)
     assert ear.sum() > 10 and np.mean(h[ear, 1] < -0.5) > 0.8  # down the ears
 
 
@@ -133,7 +190,7 @@ def test_table1_parameters(variant_llvm_ad_rgb):
     import mitsuba as mi
     for fig, (hair, skin) in dachshund.FIGURES.items():
         p = mi.traverse(mi.load_file(os.path.join(SCENES, f'dachshund_{fig}.xml')))
-        for k, v in (('kd', 0.5), ('ks', 0.5), ('kd_skin', 1.0), ('density', 1.0),
+        for k, v in (('kd', 0.5), ('ks', 0.5), ('kd_skin', 1.0), ('density', dachshund.FIGURE_DENSITY),
                      ('hair_area', 0.15)):
             assert abs(p[f'dog.bsdf.{k}.value'][0] - v) < 1e-6, k
         assert p['dog.bsdf.hair_count'][0] == 100
@@ -149,3 +206,43 @@ def test_python_scene_rejects_unknown_parameter():
         dachshund.make_scene('fig4', densty=2)
     with pytest.raises(ValueError, match='unknown Dachshund scene'):
         dachshund.make_scene('fig7')
+
+
+def hue_of(linear_rgb):
+    from fakefur_mi.metrics import lab
+    L = lab(np.asarray(linear_rgb, np.float64)[None, None])[0, 0]
+    return np.degrees(np.arctan2(L[2], L[1])) % 360
+
+
+def hue_distance(a, b):
+    d = abs(a - b) % 360
+    return min(d, 360 - d)
+
+
+@pytest.mark.parametrize('fig', ['fig4', 'fig5', 'fig6'])
+def test_figures_read_as_their_fur(variant_llvm_ad_rgb, fig):
+    """The default figure scenes show a dog of the figure's fur colour: the CIELAB hue
+    of its mean colour (pixels away from its outline) is nearer the fur's hue than
+    the skin's. Table 1 read literally (density 1) shows the skin's, as before."""
+    import mitsuba as mi
+    from scipy import ndimage
+    from fakefur_mi import srgb8_to_linear
+    from fakefur_mi.scene import set_resolution
+    path = os.path.join(SCENES, f'dachshund_{fig}.xml')
+    hair, skin = (hue_of(srgb8_to_linear(*c)) for c in dachshund.FIGURES[fig])
+    sc = dachshund.make_scene(fig)
+    del sc['floor']
+    sc['integrator'] = {'type': 'aov', 'aovs': 'd:depth'}
+    sc['sensor']['film'].update(width=160, height=80)
+    depth = np.array(mi.render(mi.load_dict(sc), spp=4))[..., 0]
+    dog = ndimage.binary_erosion(depth > 0, iterations=2)
+    hues = {}
+    for density in ('20', '1'):
+        scene = mi.load_file(path, density=density)
+        set_resolution(scene, (160, 80))
+        img = np.array(mi.render(scene, spp=16, seed=1))[..., :3]
+        hues[density] = hue_of(img[dog].mean(axis=0))
+    print(f'{fig}: dog hue {hues["20"]:.1f} (Table 1 literally {hues["1"]:.1f}), fur '
+          f'{hair:.1f}, skin {skin:.1f}')
+    assert hue_distance(hues['20'], hair) < hue_distance(hues['20'], skin)
+    assert hue_distance(hues['1'], skin) < hue_distance(hues['1'], hair)

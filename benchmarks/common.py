@@ -1,0 +1,66 @@
+"""Set-up shared by the benchmarks: the variant, the machine line, the sphere scene.
+
+Each benchmark is a script (``python benchmarks/NAME.py``) that imports this
+module from its own folder; every figure it prints is a ratio or a median from
+one run on one machine, and ``machine()`` names that machine.
+"""
+
+import math
+import os
+import platform
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+RESULTS = os.path.join(HERE, 'results')
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)  # run from a checkout without installing
+
+# Table 1's lights as the scenes map them (README, "Lights"): a directional key of
+# irradiance 0.3 pi from the viewer's upper right, and ambient radiance 0.3.
+CASE_STUDY_LIGHTS = {
+    'key': {'type': 'directional', 'direction': [1.0, -1.0, -1.0],
+            'irradiance': 0.3 * math.pi},
+    'ambient': {'type': 'constant', 'radiance': 0.3},
+}
+
+
+def set_up(variant='llvm_ad_rgb'):
+    """Set the variant and register fakefur; returns the mitsuba module."""
+    import mitsuba as mi
+    mi.set_variant(variant)
+    import fakefur_mi  # noqa: F401  (registers fakefur)
+    return mi
+
+
+def machine():
+    """One line naming the machine and the variant that the figures come from."""
+    import drjit as dr
+    import mitsuba as mi
+    llvm = '.'.join(str(v) for v in dr.detail.llvm_version())
+    return (f'{platform.machine()} {platform.processor() or ""}'.strip() +
+            f', {os.cpu_count()} cores, {platform.system()}; Mitsuba {mi.__version__}, '
+            f'Dr.Jit LLVM {llvm}; variant {mi.variant()}')
+
+
+def sphere_scene(bsdf, res, spp=16, origin=(0.0, 0.0, 4.5), up=(0.0, 1.0, 0.0),
+                 lights=None, max_depth=8, fov=30.0):
+    """A unit sphere with ``bsdf`` seen from ``origin`` (a dict scene).
+
+    Mitsuba's sphere has its poles (where its frame degenerates, dp/du = 0) at
+    +-z: benchmarks that use the local tangent look from -y, up +z.
+    """
+    import mitsuba as mi
+    w, h = (res, res) if isinstance(res, int) else res
+    scene = {
+        'type': 'scene',
+        'integrator': {'type': 'path', 'max_depth': max_depth},
+        'sensor': {'type': 'perspective', 'fov': fov,
+                   'to_world': mi.ScalarTransform4f().look_at(
+                       origin=list(origin), target=[0, 0, 0], up=list(up)),
+                   'film': {'type': 'hdrfilm', 'width': w, 'height': h},
+                   'sampler': {'type': 'independent', 'sample_count': spp}},
+        'ball': {'type': 'sphere', 'bsdf': bsdf},
+    }
+    scene.update(CASE_STUDY_LIGHTS if lights is None else lights)
+    return scene
