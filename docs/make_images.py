@@ -118,7 +118,7 @@ def make_scenes(spp):
     scenes = os.path.join(ROOT, 'scenes')
     run = [
         ['figures', '-o', os.path.join(OUT, 'figures.png'), '--res', '480x240', '--spp', str(spp)],
-        ['turntable', os.path.join(scenes, 'dachshund_fig4.xml'), '-D', 'density=10',
+        ['turntable', os.path.join(scenes, 'dachshund_fig4.xml'),
          '--frames', '24', '--res', '320x160', '--spp', str(spp), '-o',
          os.path.join(OUT, 'turntable.gif')],
     ]
@@ -132,10 +132,47 @@ def make_scenes(spp):
         os.remove(os.path.join(OUT, f'{name}.exr'))  # the PNG is what the README shows
 
 
+def make_comb(mi, spp):
+    """A third-party mesh without UVs (tests/data/cow.obj): the local tangent speckles;
+    `fakefur comb` and tangent_space "comb" do not."""
+    import tempfile
+    from fakefur_mi.comb import comb_mesh_file
+    from fakefur_mi.images import hstack, label_image, tonemap, write_png
+    cow = os.path.join(ROOT, 'tests', 'data', 'cow.obj')
+    T = mi.ScalarTransform4f
+    fur = {'type': 'fakefur', 'density': 20.0}
+    with tempfile.TemporaryDirectory() as tmp:
+        ply = os.path.join(tmp, 'cow.ply')
+        comb_mesh_file(cow, ply, comb=(0, 0, -1))
+        panels = []
+        for text, shape, bsdf in (
+                ('tangent_space local (default): speckle', {'type': 'obj', 'filename': cow},
+                 fur),
+                ('fakefur comb cow.obj --comb 0,0,-1', {'type': 'ply', 'filename': ply},
+                 dict(fur, tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
+                      tangent_space='world')),
+                ('tangent_space comb, tangent (0, 0, -1)', {'type': 'obj', 'filename': cow},
+                 dict(fur, tangent=[0, 0, -1], tangent_space='comb'))):
+            scene = mi.load_dict({
+                'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 6},
+                'sensor': {'type': 'perspective', 'fov': 32,
+                           'to_world': T().look_at(origin=[3.2, 0.6, 1.2],
+                                                   target=[0, -0.05, 0], up=[0, 1, 0]),
+                           'film': {'type': 'hdrfilm', 'width': 400, 'height': 300}},
+                'cow': dict(shape, bsdf=bsdf),
+                'key': {'type': 'directional', 'direction': [-1, -1, -0.3],
+                        'irradiance': 0.3 * math.pi * 2},
+                'ambient': {'type': 'constant', 'radiance': 0.3}})
+            img = np.array(mi.render(scene, spp=spp))
+            panels.append(label_image(tonemap(img), [text], height=24))
+    write_png(os.path.join(OUT, 'comb.png'), hstack(panels))
+    print('wrote comb.png')
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--spp', type=int, default=64)
-    ap.add_argument('--only', choices=['strips', 'scenes'])
+    ap.add_argument('--only', choices=['strips', 'scenes', 'comb'])
     args = ap.parse_args()
     os.makedirs(OUT, exist_ok=True)
     import mitsuba as mi
@@ -145,6 +182,8 @@ def main():
         make_strips(mi, args.spp)
     if args.only in (None, 'scenes'):
         make_scenes(args.spp)
+    if args.only in (None, 'comb'):
+        make_comb(mi, args.spp)
 
 
 if __name__ == '__main__':

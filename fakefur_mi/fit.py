@@ -69,12 +69,22 @@ def resolve(params, names):
 
 
 class Latent:
-    """The unconstrained variable behind one scene parameter, and its map back."""
+    """The unconstrained variable behind one scene parameter, and its map back.
+
+    params.py says how each moves: 'log' (positive, optimised as its logarithm, so
+    that steps are relative), 'unit' (clamped to [0, 1]; the colours too), 'free'
+    (clamped to its range where it has one).
+    """
 
     def __init__(self, name, key, value):
         import drjit as dr
         self.name, self.key = name, key
-        self.kind = 'unit' if name in COLOR_PARAMS else FLOAT_PARAMS[name].fit
+        if name in COLOR_PARAMS:
+            self.kind, self.lo, self.hi = 'unit', 0.0, 1.0
+        else:
+            p = FLOAT_PARAMS[name]
+            self.kind = p.fit
+            self.lo, self.hi = (0.0, 1.0) if p.fit == 'unit' else (p.lo, p.hi)
         v = type(value)(value)
         if self.kind == 'log':
             v = dr.log(dr.maximum(v, 1e-6))
@@ -88,10 +98,12 @@ class Latent:
 
     def project(self, u):
         import drjit as dr
-        if self.kind == 'unit':
-            return dr.clip(u, 0.0, 1.0)
         if self.kind == 'log':
             return dr.clip(u, -14.0, 14.0)
+        if self.lo is not None:
+            u = dr.maximum(u, self.lo)
+        if self.hi is not None:
+            u = dr.minimum(u, self.hi)
         return u
 
 

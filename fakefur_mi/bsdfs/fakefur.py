@@ -8,31 +8,31 @@ Fake fur (:monosp:`fakefur`)
 
  * - hair_color
    - |spectrum| or |texture|
-   - C_h, colour of the hair. (Default: sRGB (209, 146, 117), decoded to linear)
+   - C_h, colour of the hair, decoded to linear. (Default: sRGB (209, 146, 117))
    - |exposed|, |differentiable|
  * - skin_color
    - |spectrum| or |texture|
-   - C_s, colour of the skin. (Default: sRGB (255, 182, 193), decoded to linear)
+   - C_s, colour of the skin, decoded to linear. (Default: sRGB (255, 182, 193))
    - |exposed|, |differentiable|
  * - specular_color
    - |spectrum| or |texture|
-   - C_p, colour of the hair highlight. (Default: 1.0)
+   - C_p, colour of the hair highlight. (Default: 1)
    - |exposed|, |differentiable|
  * - kd, ks
    - |float| or |texture|
-   - K_d, K_s: hair diffuse and specular coefficients. (Default: 0.5, 0.5)
+   - K_d, K_s: hair diffuse and highlight coefficients. (Default: 0.5, 0.5)
    - |exposed|, |differentiable|
  * - exponent
    - |float| or |texture|
-   - p >= 0, the hair specular exponent. (Default: 20)
+   - p >= 0, the highlight exponent. (Default: 20)
    - |exposed|, |differentiable|
  * - kd_skin
    - |float| or |texture|
-   - K_skin, skin diffuse coefficient. (Default: 1.0)
+   - K_skin, skin diffuse coefficient. (Default: 1)
    - |exposed|, |differentiable|
  * - density
    - |float| or |texture|
-   - D >= 0, hairs per unit skin area. (Default: 1.0)
+   - D >= 0, hairs per unit skin area. (Default: 1)
    - |exposed|, |differentiable|
  * - hair_area
    - |float| or |texture|
@@ -40,7 +40,8 @@ Fake fur (:monosp:`fakefur`)
    - |exposed|, |differentiable|
  * - length, radius_base, radius_tip
    - |float| or |texture|
-   - l, r_b, r_t >= 0: instead of hair_area, A_h = l (r_b + r_t). All three together.
+   - l, r_b, r_t >= 0: instead of hair_area, A_h = l (r_b + r_t); all three together.
+     (Default: none, none, none)
    - |exposed|, |differentiable|
  * - hair_count
    - |int| or |float|
@@ -53,23 +54,30 @@ Fake fur (:monosp:`fakefur`)
    - |exposed|, |differentiable|
  * - tangent_space
    - |string|
-   - ``local``: T in the shading frame (x along dp/du, z the normal);
-     ``world``: T in world space. (Default: ``local``)
+   - ``local``: T in the shading frame (x along dp/du, z the normal); ``world``: T
+     in world space; ``comb``: T is a world-space comb direction, projected into the
+     skin and lifted out of it by ``lift`` (smooth wherever the shading normal is,
+     so meshes without UVs need no preprocessing). (Default: local)
+ * - lift
+   - |float| or |texture|
+   - degrees in [0, 90], with ``tangent_space`` ``comb`` only: the angle of the hair
+     out of the skin. (Default: 20)
+   - |exposed|, |differentiable|
  * - shadow
    - |float| or |texture|
    - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
    - |exposed|, |differentiable|
  * - reflect, transmit
    - |float| or |texture|
-   - rho_r, rho_t: back- and forward-scattering weights of a hair. (Default: 1.0, 1.0)
+   - rho_r, rho_t: back- and forward-scattering weights of a hair. (Default: 1, 1)
    - |exposed|, |differentiable|
  * - surface_attenuation
    - |float| or |texture|
-   - d in [0, 1], how much hair darkens where the skin turns from the light. (Default: 1.0)
+   - d in [0, 1], how much hair darkens where the skin turns from the light. (Default: 1)
    - |exposed|, |differentiable|
  * - surface_cos_min, surface_cos_max
    - |float| or |texture|
-   - w_min <= w_max, the N.L range over which that darkening fades in. (Default: 0.0, 0.25)
+   - w_min <= w_max, the N.L range over which that darkening fades in. (Default: 0, 0.25)
    - |exposed|, |differentiable|
 
 Goldman's *Fake Fur Rendering* (SIGGRAPH 97): the expected look of a sparse coat
@@ -90,20 +98,24 @@ cosine lobe and the highlight cone.
 
         <bsdf type="fakefur">
             <rgb name="hair_color" value="0.638, 0.287, 0.178"/>
-            <float name="density" value="1.0"/>
+            <float name="density" value="10"/>
             <float name="hair_area" value="0.15"/>
             <integer name="hair_count" value="100"/>
-            <vector name="tangent" value="1, 1, 3"/>
+            <string name="tangent_space" value="comb"/>
+            <vector name="tangent" value="-1, 0, 0"/>
+            <float name="lift" value="20"/>
         </bsdf>
 
     .. code-tab:: python
 
         'type': 'fakefur',
         'hair_color': {'type': 'rgb', 'value': [0.638, 0.287, 0.178]},
-        'density': 1.0,
+        'density': 10.0,
         'hair_area': 0.15,
         'hair_count': 100,
-        'tangent': [1, 1, 3]
+        'tangent_space': 'comb',
+        'tangent': [-1, 0, 0],
+        'lift': 20.0
 """
 
 import drjit as dr
