@@ -314,9 +314,8 @@ def test_sample_weight_and_pdf(variants_jit_rgb):
         assert np.all(w[:, ~ok] == 0)
         assert np.array_equal(np.array(f2), f) and np.array_equal(np.array(pdf2), pdf)
         flags = np.array(bs.sampled_type)
-        assert np.all(flags[glossy] == +(mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide))
-        assert np.all(flags[~glossy] == +(mi.BSDFFlags.DiffuseReflection
-                                          | mi.BSDFFlags.FrontSide))
+        assert np.all(flags[glossy] == +mi.BSDFFlags.GlossyReflection)
+        assert np.all(flags[~glossy] == +mi.BSDFFlags.DiffuseReflection)
         assert (glossy.mean() > 0) == (config.get('ks', 0.5) > 0)
 
 

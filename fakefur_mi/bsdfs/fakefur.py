@@ -176,8 +176,13 @@ def make_fakefur_class(mi):
     """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
 
     class FakeFur(mi.BSDF):
-        FLAGS_DIFFUSE = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
-        FLAGS_GLOSSY = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide
+        # Anisotropic: the value turns with the tangent T; NonSymmetric: alpha(E) and
+        # alpha(L) enter differently (not reciprocal). Mitsuba's hair BSDF sets both
+        # for the same reasons.
+        FLAGS_COMMON = (mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic
+                        | mi.BSDFFlags.NonSymmetric)
+        FLAGS_DIFFUSE = mi.BSDFFlags.DiffuseReflection | FLAGS_COMMON
+        FLAGS_GLOSSY = mi.BSDFFlags.GlossyReflection | FLAGS_COMMON
 
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
@@ -218,7 +223,10 @@ def make_fakefur_class(mi):
 
             n = props.get('hair_count', DEFAULT_HAIR_COUNT)
             check_hair_count(float(n))
-            self.m_hair_count = dr.opaque(mi.Float, float(n))
+            # scalar variants: Mitsuba's traversal takes Dr.Jit arrays only, not floats
+            self.m_scalar = mi.Float is float
+            self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
+                                 else dr.opaque(mi.Float, float(n)))
 
             self.m_tangent_tex = None
             self.m_tangent = None
@@ -249,8 +257,11 @@ def make_fakefur_class(mi):
 
         def parameters_changed(self, keys=[]):
             if 'hair_count' in keys or not keys:
-                check_hair_count(float(dr.slice(self.m_hair_count)))
-                dr.make_opaque(self.m_hair_count)
+                if self.m_scalar:
+                    check_hair_count(float(self.m_hair_count[0]))
+                else:
+                    check_hair_count(float(dr.slice(self.m_hair_count)))
+                    dr.make_opaque(self.m_hair_count)
             if self.m_tangent is not None and ('tangent' in keys or not keys):
                 dr.make_opaque(self.m_tangent)
 
@@ -271,7 +282,7 @@ def make_fakefur_class(mi):
                                               tx['radius_tip'].eval_1(si, active))
             else:
                 p.hair_area = tx['hair_area'].eval_1(si, active)
-            p.hair_count = self.m_hair_count
+            p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
             t = self.m_tangent if self.m_tangent_tex is None else \
                 mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
             if self.m_tangent_space == 'world':
@@ -286,15 +297,19 @@ def make_fakefur_class(mi):
                     ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1))
 
         def _value(self, ctx, si, p, wo, enabled, active):
-            e, l = si.wi, wo
-            if ctx.mode == mi.TransportMode.Importance:
-                e, l = l, e  # E is always the camera side (not reciprocal)
-            diffuse, glossy = model.eval_lobes(e, l, p)
+            """eval: f(wi, wo) |cos wo| in radiance mode; in importance mode Mitsuba's
+            adjoint, f*(wi, wo) |cos wo| with f*(wi, wo) = f(wo, wi): E is always the
+            camera side (wo there), and the cosine is still that of wo."""
+            importance = ctx.mode == mi.TransportMode.Importance
+            e, l = (wo, si.wi) if importance else (si.wi, wo)
+            diffuse, glossy = model.eval_lobes(e, l, p)  # f(E, L) cos(L)
             value = dr.zeros(mi.UnpolarizedSpectrum)
             if enabled[0]:
                 value += diffuse
             if enabled[1]:
                 value += glossy
+            if importance:  # f(wo, wi) cos(wi) -> f(wo, wi) cos(wo)
+                value *= wo.z / dr.maximum(si.wi.z, model.TINY)
             front = active & (si.wi.z > 0) & (wo.z > 0)
             return dr.select(front, value, 0.0)
 
@@ -312,6 +327,7 @@ def make_fakefur_class(mi):
         # -- BSDF interface --------------------------------------------------
 
         def eval(self, ctx, si, wo, active=True):
+            wo = mi.Vector3f(wo)  # plain lists too, as Mitsuba's C++ BSDFs accept
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return dr.zeros(mi.UnpolarizedSpectrum)
@@ -319,6 +335,7 @@ def make_fakefur_class(mi):
             return self._value(ctx, si, p, wo, enabled, active)
 
         def pdf(self, ctx, si, wo, active=True):
+            wo = mi.Vector3f(wo)
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return mi.Float(0.0)
@@ -326,6 +343,7 @@ def make_fakefur_class(mi):
             return self._pdf(si, p, wo, enabled, active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
+            wo = mi.Vector3f(wo)
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
@@ -334,6 +352,7 @@ def make_fakefur_class(mi):
                     self._pdf(si, p, wo, enabled, active))
 
         def sample(self, ctx, si, sample1, sample2, active=True):
+            sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
             bs = dr.zeros(mi.BSDFSample3f)
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
@@ -349,8 +368,9 @@ def make_fakefur_class(mi):
             bs.pdf = dr.select(active, pdf, 0.0)
             bs.eta = 1.0
             bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
-            bs.sampled_type = dr.select(glossy, mi.UInt32(+self.FLAGS_GLOSSY),
-                                        mi.UInt32(+self.FLAGS_DIFFUSE))
+            # the sampled lobe's type, as Mitsuba's C++ BSDFs set it
+            bs.sampled_type = dr.select(glossy, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
             weight = value / dr.select(active, pdf, 1.0)
             return bs, dr.select(active, weight, 0.0)
 
