@@ -86,12 +86,18 @@ def vector3(text):
 
 
 def output_path(*exts):
-    """An argument type for an output file that must end in one of ``exts``."""
+    """An argument type for an output file that must end in one of ``exts`` and whose
+    folder takes files (checked before any work)."""
+    from .images import writable_folder
+
     def check(text):
         if os.path.splitext(text)[1].lower() not in exts:
             raise argparse.ArgumentTypeError(f'"{text}" must end in ' + ' or '.join(exts))
         if os.path.isdir(text):
             raise argparse.ArgumentTypeError(f'"{text}" is a directory')
+        problem = writable_folder(text)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
         return text
     check.__name__ = 'output file'
     return check
@@ -117,9 +123,47 @@ def default_output(scene_path, ext):
     return os.path.join('renders', stem + ext)
 
 
+def check_out(path):
+    """Refuse an output that cannot be written, before any work."""
+    from .images import writable_folder
+    problem = writable_folder(path)
+    if problem:
+        raise CLIError(problem)
+    return path
+
+
+_appender = None
+
+
+def log_to_stderr():
+    """Send Mitsuba's log (its warnings, fakefur's too) to stderr, where the command's
+    own messages go, instead of Mitsuba's default stdout."""
+    global _appender
+    import mitsuba as mi
+    if _appender is not None:
+        return
+
+    class StderrAppender(mi.Appender):
+        def append(self, level, text):
+            from .scene import Progress
+            if Progress.open:
+                sys.stderr.write('\n')
+                Progress.open = False
+            sys.stderr.write(text + '\n')
+
+        def log_progress(self, progress, name, formatted, eta, ptr=None):
+            pass  # fakefur draws its own progress bars
+
+    logger = mi.logger()
+    logger.clear_appenders()
+    _appender = StderrAppender()
+    logger.add_appender(_appender)
+
+
 def use_variant(requested):
     from .scene import set_variant
     variant = set_variant(requested)
+    log_to_stderr()
     print(f'fakefur: using variant {variant}', file=sys.stderr)
     return variant
 
@@ -127,7 +171,7 @@ def use_variant(requested):
 def cmd_render(args):
     from .images import atomic_outputs, tonemap, write_exr, write_png
     from .scene import prepared_scene, render_passes
-    out = args.output or default_output(args.scene, '.exr')
+    out = check_out(args.output or default_output(args.scene, '.exr'))
     png = os.path.splitext(out)[0] + '.png'
     variant = use_variant(args.variant)
     defines = dict(args.define)
@@ -152,7 +196,7 @@ def cmd_turntable(args):
     from PIL import Image
     from .images import atomic_outputs, contact_sheet, tonemap, write_png
     from .scene import Progress, orbit_target, orbit_transform, prepared_scene
-    out = args.output or default_output(args.scene, '.gif')
+    out = check_out(args.output or default_output(args.scene, '.gif'))
     sheet = os.path.splitext(out)[0] + '_sheet.png'
     use_variant(args.variant)
     scene, spp = prepared_scene(args.scene, dict(args.define), args.res, args.spp)
@@ -178,7 +222,7 @@ def cmd_turntable(args):
 def cmd_figures(args):
     from .figures import render_figures
     from .images import atomic_outputs, write_png
-    out = args.output or os.path.join('renders', 'figures.png')
+    out = check_out(args.output or os.path.join('renders', 'figures.png'))
     use_variant(args.variant)
     with atomic_outputs([out]) as (tmp,):
         write_png(tmp, render_figures(args.res, args.spp, args.seed))
@@ -198,7 +242,7 @@ def cmd_fit(args):
     names = [n.strip() for n in args.params.split(',') if n.strip()]
     if not names:
         raise CLIError('--params names no parameter')
-    out = args.output or default_output(args.scene, '_fitted.xml')
+    out = check_out(args.output or default_output(args.scene, '_fitted.xml'))
     plot = os.path.splitext(out)[0] + '.png'
     variant = use_variant(pick_ad_variant(args.variant))
     defines = dict(args.define)
@@ -334,6 +378,24 @@ def build_parser():
 _interrupted = False
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so that no temporary file stays."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_terminated = None
+
+
+def _on_terminate(signum, frame):
+    # raised inside a render, it may come back wrapped: the flag says why
+    global _terminated
+    _terminated = signum
+    raise Terminated(signum)
+
+
 def _on_sigint(signum, frame):
     # Mitsuba's own handler cancels a render and re-raises the signal to this one;
     # the render may then fail with a wrapped error: the flag says why.
@@ -344,6 +406,10 @@ def _on_sigint(signum, frame):
 
 def error(message, status=2):
     """Print the one line every fakefur error is; return the exit status."""
+    from .scene import Progress
+    if Progress.open:  # a progress bar's line is unfinished
+        print(file=sys.stderr)
+        Progress.open = False
     print(f'fakefur: error: {message}', file=sys.stderr)
     return status
 
@@ -352,6 +418,8 @@ def main(argv=None):
     from .scene import mitsuba_message
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _on_sigint)
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _on_terminate)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -360,11 +428,20 @@ def main(argv=None):
     except KeyboardInterrupt:
         print('\nfakefur: interrupted; no output written', file=sys.stderr)
         return 130
+    except Terminated as t:
+        return _terminated_exit(t.signum)
     except Exception as e:  # an unexpected failure: still one line, no traceback
         if _interrupted:
             print('\nfakefur: interrupted; no output written', file=sys.stderr)
             return 130
+        if _terminated is not None:
+            return _terminated_exit(_terminated)
         return error(mitsuba_message(e), 1)
+
+
+def _terminated_exit(signum):
+    print(f'\nfakefur: {signal.Signals(signum).name}; no output written', file=sys.stderr)
+    return 128 + signum
 
 
 if __name__ == '__main__':

@@ -9,6 +9,7 @@ colour-science's IEC 61966-2-1 pair, the same one that decodes the model's sRGB
 
 import contextlib
 import os
+import re
 import tempfile
 import warnings
 
@@ -49,35 +50,99 @@ def umask_mode():
     return 0o666 & ~mask
 
 
+TEMP_PREFIX = '.fakefur-'
+
+
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def sweep_stale(folder):
+    """Remove ``.fakefur-PID-*`` temporaries in ``folder`` that the user owns and whose
+    process is gone (left by a crash that no handler could catch, e.g. a segfault)."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        m = re.match(re.escape(TEMP_PREFIX) + r'(\d+)-', name)
+        if not m or _pid_alive(int(m.group(1))):
+            continue
+        path = os.path.join(folder, name)
+        with contextlib.suppress(OSError):
+            if os.stat(path).st_uid == os.getuid():
+                os.remove(path)
+
+
+def writable_folder(path):
+    """None if a file can be written at ``path`` (its folder exists and takes files, or
+    can be made), else one line saying why. Creates nothing that stays."""
+    folder = os.path.dirname(os.path.abspath(path))
+    probe = folder
+    while not os.path.isdir(probe):
+        if os.path.exists(probe):
+            return f'cannot write "{path}": "{probe}" is not a folder'
+        probe = os.path.dirname(probe)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f'{TEMP_PREFIX}{os.getpid()}-probe-', dir=probe)
+        os.close(fd)
+        os.remove(tmp)
+    except OSError as e:
+        return f'cannot write "{path}": {e.strerror or e} ("{probe}")'
+    return None
+
+
 @contextlib.contextmanager
 def atomic_outputs(paths):
     """Yield temporary paths beside ``paths``; move them into place only on success.
 
-    The temporaries are hidden (``.fakefur-*``) and get the umask's mode, so the
-    finished files look like any file the user writes. On any failure or
-    interruption they are removed and the targets are untouched.
+    The folders are checked (and made) first; the temporaries are only named here
+    (``.fakefur-PID-*``, hidden) and come into being when the caller writes them, so
+    a crash before then leaves nothing. On any failure, interruption or SIGTERM /
+    SIGHUP (the fakefur command turns those into exceptions) the temporaries that
+    exist are removed and the targets are untouched. Files get the umask's mode.
+    Stale temporaries of dead processes in those folders are swept away.
     """
-    tmps = []
+    tmps, made = [], []
     try:
         for p in paths:
+            problem = writable_folder(p)
+            if problem:
+                raise ImageError(problem)
             d = os.path.dirname(os.path.abspath(p))
+            missing = d
+            while not os.path.isdir(missing):
+                made.append(missing)
+                missing = os.path.dirname(missing)
             try:
                 os.makedirs(d, exist_ok=True)
-                fd, tmp = tempfile.mkstemp(prefix='.fakefur-', suffix=os.path.splitext(p)[1],
-                                           dir=d)
-                os.close(fd)
-                tmps.append(tmp)
-                os.chmod(tmp, umask_mode())
             except OSError as e:
                 raise ImageError(f'cannot write "{p}": {e.strerror or e}') from None
+            sweep_stale(d)
+            token = next(tempfile._get_candidate_names())
+            tmps.append(os.path.join(d, f'{TEMP_PREFIX}{os.getpid()}-{token}'
+                                        f'{os.path.splitext(p)[1]}'))
         yield list(tmps)
+        mode = umask_mode()
         for tmp, p in zip(tmps, paths):
+            if not os.path.exists(tmp):
+                raise ImageError(f'"{p}" was not written')
+            os.chmod(tmp, mode)
             os.replace(tmp, p)
-        tmps = []
+        tmps, made = [], []
     finally:
         for tmp in tmps:
             with contextlib.suppress(OSError):
                 os.remove(tmp)
+        for d in sorted(set(made), key=len, reverse=True):  # the folders it made, if empty
+            with contextlib.suppress(OSError):
+                os.rmdir(d)
 
 
 def write_exr(path, img, meta=None, layers=None):

@@ -83,8 +83,24 @@ def set_variant(requested=None):
 
 # -- loading ---------------------------------------------------------------------
 
+def root_cause(exc):
+    """The innermost exception behind ``exc``: Dr.Jit wraps errors raised inside a
+    kernel (``... custom differentiable operation. (see above)``) around their cause."""
+    seen = set()
+    while id(exc) not in seen:
+        seen.add(id(exc))
+        inner = exc.__cause__ or exc.__context__
+        if inner is None:
+            break
+        exc = inner
+    return exc
+
+
 def mitsuba_message(exc):
-    """One line from a Mitsuba loading error (it may hold a plugin's traceback)."""
+    """One line from a Mitsuba loading or rendering error (it may hold a plugin's
+    traceback, or wrap the error raised inside a kernel)."""
+    if 'see above' in str(exc) or not str(exc).strip():
+        exc = root_cause(exc)
     text = str(exc).strip()
     last = text.splitlines()[-1] if text else type(exc).__name__
     first = text.splitlines()[0] if text else ''
@@ -100,8 +116,32 @@ def mitsuba_message(exc):
     return last
 
 
+def typed_value(text):
+    """A -D value as a Python scene script gets it, typed as Mitsuba's XML parser reads
+    the same text: true / false -> bool, a whole number -> int, a number -> float,
+    comma-separated numbers -> a list of floats, anything else the string itself."""
+    t = text.strip()
+    if t.lower() in ('true', 'false'):
+        return t.lower() == 'true'
+    if re.fullmatch(r'[+-]?\d+', t):
+        return int(t)
+    try:
+        return float(t)
+    except ValueError:
+        pass
+    parts = [p.strip() for p in t.split(',')]
+    if len(parts) > 1:
+        try:
+            return [float(p) for p in parts]
+        except ValueError:
+            pass
+    return text
+
+
 def run_scene_script(path, defines):
-    """The dict scene that the script's ``make_scene(**defines)`` returns."""
+    """The dict scene that the script's ``make_scene(**defines)`` returns (the -D
+    strings typed by :func:`typed_value`)."""
+    defines = {k: typed_value(v) if isinstance(v, str) else v for k, v in defines.items()}
     spec = importlib.util.spec_from_file_location('fakefur_scene_script', path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -121,12 +161,33 @@ def load_scene(path, defines=None):
         raise SceneError(f'scene file "{path}" does not exist')
     try:
         if path.endswith('.py'):
-            return mi.load_dict(run_scene_script(path, defines))
-        return mi.load_file(path, **defines)
+            scene = mi.load_dict(run_scene_script(path, defines))
+        else:
+            scene = mi.load_file(path, **defines)
     except SceneError:
         raise
     except Exception as e:  # Mitsuba's parser and plugin errors
         raise SceneError(f'cannot load "{path}": {mitsuba_message(e)}') from None
+    try:
+        check_scene(scene)
+    except SceneError as e:
+        raise SceneError(f'"{path}": {e}') from None
+    return scene
+
+
+def check_scene(scene):
+    """Raise SceneError for what a loaded scene can only tell once shapes have their
+    BSDFs: a fakefur tangent that reads a mesh attribute the mesh does not have."""
+    from .params import FakeFurError
+    for shape in scene.shapes():
+        bsdf = shape.bsdf()
+        check = getattr(bsdf, 'check_shape', None)
+        if check is None:
+            continue
+        try:
+            check(shape)
+        except FakeFurError as e:
+            raise SceneError(str(e).removeprefix('fakefur: ')) from None
 
 
 def set_resolution(scene, res):
@@ -139,18 +200,62 @@ def set_resolution(scene, res):
     params.update()
 
 
+# Memory a render takes per pixel of the film: Mitsuba's film and its output (about
+# 64 bytes, measured on llvm_ad_rgb at 1024x1024 and 2048x2048, 1-16 spp) and
+# render_passes' float64 accumulation (two RGB images) and float32 result (60 bytes).
+BYTES_PER_PIXEL = 124
+
+
+def available_memory():
+    """Bytes of memory available to a new allocation (MemAvailable), or None."""
+    try:
+        with open('/proc/meminfo') as f:
+            for line in f:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf('SC_AVPHYS_PAGES') * os.sysconf('SC_PAGE_SIZE')
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_film_memory(width, height):
+    """Refuse, before rendering, a film whose render would not fit in memory."""
+    need = width * height * BYTES_PER_PIXEL
+    free = available_memory()
+    if free is not None and need > 0.9 * free:
+        raise SceneError(f'a {width}x{height} film needs about {need / 2**30:.1f} GiB to '
+                         f'render and {free / 2**30:.1f} GiB is free: render it smaller '
+                         '(--res)')
+
+
 def prepared_scene(path, defines=None, res=None, spp=None):
-    """(scene at ``res`` if given, spp: ``spp``, else the scene's own)."""
+    """(scene at ``res`` if given, spp: ``spp``, else the scene's own); a film too big
+    for the memory is refused here, before any rendering."""
+    if res:
+        check_film_memory(*res)
     scene = load_scene(path, defines)
+    if not scene.sensors():
+        raise SceneError(f'scene "{path}" has no sensor to render from')
     if res:
         set_resolution(scene, res)
+    else:
+        check_film_memory(*scene.sensors()[0].film().size())
     return scene, spp or scene.sensors()[0].sampler().sample_count()
 
 
 # -- rendering -------------------------------------------------------------------
 
 class Progress:
-    """A progress bar over steps, with the time spent and an ETA (on stderr)."""
+    """A progress bar over steps, with the time spent and an ETA (on stderr).
+
+    ``Progress.open`` is True while a bar's line is unfinished, so that an error
+    message can start on a line of its own.
+    """
+
+    open = False
 
     def __init__(self, total, label, stream=None, width=28):
         self.total, self.label, self.width = total, label, width
@@ -173,6 +278,7 @@ class Progress:
                           f'{elapsed:6.1f} s  {eta_text}')
         if self.done >= self.total:
             self.stream.write('\n')
+        Progress.open = self.done < self.total
         self.stream.flush()
 
 

@@ -20,8 +20,8 @@ def fakefur(*args, cwd=None, timeout=300):
 
 
 def error_line(r):
-    """The one line a failed command printed (progress bars aside)."""
-    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    """The one line a failed command printed (the variant line and progress bars aside)."""
+    lines = [l for l in r.stderr.splitlines() if l.strip() and ' ETA ' not in l]
     assert r.returncode != 0
     assert 'Traceback' not in r.stderr, r.stderr
     assert len(lines) <= 2 and lines[-1].startswith('fakefur: error: '), r.stderr
@@ -153,3 +153,178 @@ def test_figures(tmp_path):
     assert r.returncode == 0, r.stderr
     img = np.array(Image.open(out))
     assert img.shape[1] == 3 * 64 + 2 * 6 and img.shape[0] > 2 * 32  # 3 x 2 panels, captions
+
+
+# -- the careless user ---------------------------------------------------------------
+
+def write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+DOG_XML = """<scene version="3.0.0">
+  <integrator type="path"/>
+  <shape type="ply" id="dog">
+    <string name="filename" value="{mesh}"/>
+    <bsdf type="fakefur">{fur}</bsdf>
+  </shape>
+  <sensor type="perspective"><transform name="to_world">
+    <lookat origin="1, 1, -45" target="0, 0, 0" up="0, 1, 0"/></transform></sensor>
+  <emitter type="constant"/>
+</scene>"""
+MESH = os.path.join(ROOT, 'scenes', 'meshes', 'dachshund.ply')
+ATTR = ('<texture type="mesh_attribute" name="tangent"><string name="name" value="{}"/>'
+        '</texture>')
+
+CARELESS = [
+    ('typo', '<float name="densty" value="10"/>',
+     'unreferenced property "densty" (did you mean "density"?)'),
+    ('misspelt attribute', ATTR.format('vertex_hiar') +
+     '<string name="tangent_space" value="world"/>',
+     'the tangent reads the mesh attribute "vertex_hiar", which shape "dog" does not '
+     'have; it has "vertex_hair"'),
+    ('checkerboard tangent', '<texture type="checkerboard" name="tangent"/>',
+     '"tangent" needs three components per point, and a Checkerboard texture gives one'),
+]
+
+
+@pytest.mark.parametrize('fur,message', [c[1:] for c in CARELESS],
+                         ids=[c[0] for c in CARELESS])
+def test_scene_mistakes_are_one_line(tmp_path, fur, message):
+    scene = write(tmp_path, 's.xml', DOG_XML.format(mesh=MESH, fur=fur))
+    r = fakefur('render', scene, '--res', '16x8', '--spp', '1', cwd=tmp_path)
+    assert message in error_line(r), r.stderr
+    assert '(see above)' not in r.stderr and os.listdir(tmp_path) == ['s.xml']
+
+
+def test_mesh_attribute_in_local_space_warns(tmp_path):
+    scene = write(tmp_path, 's.xml', DOG_XML.format(mesh=MESH, fur=ATTR.format('vertex_hair')))
+    r = fakefur('render', scene, '--res', '16x8', '--spp', '1', '-o', str(tmp_path / 'o.exr'))
+    assert r.returncode == 0, r.stderr
+    assert 'WARN' in r.stderr and 'in the local shading frame' in r.stderr
+    assert 'value="world"' in r.stderr
+
+
+BOOM = '''
+import mitsuba as mi
+
+class Boom(mi.BSDF):
+    def __init__(self, props):
+        mi.BSDF.__init__(self, props)
+        self.m_flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+        self.m_components = [self.m_flags]
+
+    def sample(self, ctx, si, s1, s2, active=True):
+        raise ValueError('the boom BSDF cannot sample')
+
+    def eval(self, ctx, si, wo, active=True):
+        raise ValueError('the boom BSDF cannot eval')
+
+    def pdf(self, ctx, si, wo, active=True):
+        return 0.0
+
+
+def make_scene(**params):
+    mi.register_bsdf('boom', lambda props: Boom(props))
+    return {'type': 'scene', 'integrator': {'type': 'path'},
+            'ball': {'type': 'sphere', 'bsdf': {'type': 'boom'}},
+            'sensor': {'type': 'perspective',
+                       'film': {'type': 'hdrfilm', 'width': 8, 'height': 8}},
+            'light': {'type': 'constant'}}
+'''
+
+
+def test_error_inside_a_kernel_is_one_line(tmp_path):
+    """An exception raised while a kernel is traced shows its own message, not Dr.Jit's
+    '(see above)' wrapper."""
+    scene = write(tmp_path, 'boom.py', BOOM)
+    r = fakefur('render', scene, '-o', str(tmp_path / 'out' / 'b.exr'), '--variant',
+                'llvm_ad_rgb')
+    assert r.returncode == 1
+    assert error_line(r) == 'fakefur: error: the boom BSDF cannot eval'
+    assert sorted(os.listdir(tmp_path)) == ['boom.py']  # nor the folder it would have made
+
+
+def test_huge_film_is_refused_before_rendering(tmp_path):
+    r = fakefur('render', SCENE, '--res', '30000x30000', cwd=tmp_path)
+    line = error_line(r)
+    assert 'a 30000x30000 film needs about' in line and 'GiB is free' in line
+    assert '(--res)' in line and os.listdir(tmp_path) == []
+
+
+def test_unwritable_output_is_found_before_any_work(tmp_path):
+    r = fakefur('render', SCENE, '-o', '/proc/fakefur/out.exr')
+    assert 'cannot write "/proc/fakefur/out.exr"' in error_line(r)
+    assert 'using variant' not in r.stderr  # refused by the parser, before loading
+    ro = tmp_path / 'ro'
+    ro.mkdir()
+    os.chmod(ro, 0o555)
+    if os.access(ro, os.W_OK) and os.getuid() == 0:
+        return  # root writes anywhere; /proc above is the case that still fails
+    r = fakefur('render', SCENE, '-o', str(ro / 'x.exr'))
+    assert 'cannot write' in error_line(r)
+
+
+@pytest.mark.parametrize('umask,mode', [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_outputs_get_the_umask(tmp_path, umask, mode):
+    old = os.umask(umask)
+    try:
+        r = fakefur('render', SCENE, '--res', '16x8', '--spp', '1', '-o',
+                    str(tmp_path / 'a.exr'))
+    finally:
+        os.umask(old)
+    assert r.returncode == 0, r.stderr
+    for f in ('a.exr', 'a.png'):
+        assert (os.stat(tmp_path / f).st_mode & 0o777) == mode, f
+
+
+def test_stale_temporaries_are_swept(tmp_path):
+    """A temporary left by a process that died (a segfault: no handler runs) goes at the
+    next write into that folder; one of a live process stays."""
+    dead = tmp_path / '.fakefur-999999999-abc.exr'
+    live = tmp_path / f'.fakefur-{os.getpid()}-abc.exr'
+    dead.write_bytes(b'partial')
+    live.write_bytes(b'partial')
+    r = fakefur('render', SCENE, '--res', '16x8', '--spp', '1', '-o', str(tmp_path / 'a.exr'))
+    assert r.returncode == 0, r.stderr
+    assert not dead.exists() and live.exists()
+
+
+def test_sigterm_leaves_nothing(tmp_path):
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    p = subprocess.Popen([sys.executable, '-m', 'fakefur_mi.cli', 'render', SCENE, '-o',
+                          str(tmp_path / 'big.exr'), '--spp', '4096', '--res', '320x160',
+                          '--variant', 'llvm_ad_rgb'], env=env, stderr=subprocess.PIPE,
+                         text=True)
+    seen = ''
+    t0 = time.time()
+    while '1/16' not in seen and time.time() - t0 < 120:
+        seen += p.stderr.read(1)
+    p.send_signal(signal.SIGTERM)
+    rest = p.communicate(timeout=120)[1]
+    assert p.returncode == 128 + signal.SIGTERM, seen + rest
+    assert 'SIGTERM; no output written' in rest and 'Traceback' not in rest
+    assert os.listdir(tmp_path) == []
+
+
+TYPED = '''
+def make_scene(combed=True, count=1, scale=1.0, tint=(1.0, 1.0, 1.0), name='x'):
+    assert combed is False, repr(combed)
+    assert count == 3 and isinstance(count, int), repr(count)
+    assert scale == 2.5 and isinstance(scale, float), repr(scale)
+    assert tint == [0.5, 0.25, 1.0], repr(tint)
+    assert name == 'fur', repr(name)
+    return {'type': 'scene', 'integrator': {'type': 'path'}, 'sensor': {'type': 'perspective',
+            'film': {'type': 'hdrfilm', 'width': 4, 'height': 4}},
+            'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur'}},
+            'light': {'type': 'constant'}}
+'''
+
+
+def test_defines_are_typed_for_python_scenes(tmp_path):
+    scene = write(tmp_path, 'typed.py', TYPED)
+    r = fakefur('render', scene, '-D', 'combed=False', '-D', 'count=3', '-D', 'scale=2.5',
+                '-D', 'tint=0.5, 0.25, 1', '-D', 'name=fur', '--spp', '1', '-o',
+                str(tmp_path / 't.exr'))
+    assert r.returncode == 0, r.stderr

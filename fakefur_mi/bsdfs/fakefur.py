@@ -118,11 +118,14 @@ cosine lobe and the highlight cone.
         'lift': 20.0
 """
 
+import difflib
+import re
+
 import drjit as dr
 
 from .. import model
 from ..llvm import check_llvm
-from ..params import (COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT,
+from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT,
                       DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError,
                       check_hair_count, check_range, check_surface_cos, check_tangent_space,
                       srgb8_to_linear)
@@ -172,6 +175,57 @@ def float_texture(mi, props, name):
     return tex
 
 
+def nearest(name, names):
+    """The known name nearest to a misspelt one, or None."""
+    close = difflib.get_close_matches(name, sorted(names), n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def check_known(keys):
+    """Mitsuba's 'unreferenced property' error, raised at once with the nearest name."""
+    for key in keys:
+        if key not in ALL_PARAMS:
+            close = nearest(key, ALL_PARAMS)
+            raise FakeFurError(f'fakefur: unreferenced property "{key}"' +
+                               (f' (did you mean "{close}"?)' if close else
+                                '; fakefur takes ' + ', '.join(ALL_PARAMS)))
+
+
+def mesh_attributes(mi, shape):
+    """Names of a mesh's vertex and face attributes (as mesh_attribute reads them)."""
+    builtin = {'vertex_positions', 'vertex_normals', 'vertex_texcoords', 'faces'}
+    return [k for k in mi.traverse(shape).keys()
+            if k.startswith(('vertex_', 'face_')) and k not in builtin]
+
+
+def check_tangent_texture(mi, tex, space):
+    """Check a tangent texture at load time; the mesh attribute it reads, if any.
+
+    A tangent needs three components: a texture whose eval_3 Mitsuba does not
+    implement (a checkerboard, say) is refused here rather than at the first render.
+    A mesh attribute in the local frame is almost always a mistake (per-vertex
+    directions are world-space): a warning names the fix.
+    """
+    cls = tex.class_name()
+    if cls == 'MeshAttribute':
+        m = re.search(r'name = "([^"]*)"', str(tex))
+        name = m.group(1) if m else None
+        if space == 'local':
+            mi.Log(mi.LogLevel.Warn,
+                   f'fakefur: the tangent is the mesh attribute "{name}" in the local '
+                   'shading frame (x along dp/du, which jumps from triangle to triangle on '
+                   'meshes without UVs); per-vertex hair directions are world-space: give '
+                   '<string name="tangent_space" value="world"/>')
+        return name
+    try:
+        tex.eval_3(dr.zeros(mi.SurfaceInteraction3f))
+    except Exception:
+        raise FakeFurError(f'fakefur: "tangent" needs three components per point, and a '
+                           f'{cls} texture gives one; use a <vector>, an RGB bitmap or a '
+                           'mesh_attribute') from None
+    return None
+
+
 def make_fakefur_class(mi):
     """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
 
@@ -187,6 +241,7 @@ def make_fakefur_class(mi):
         def __init__(self, props):
             mi.BSDF.__init__(self, props)
             check_llvm(mi.variant())
+            check_known(props.keys())
 
             self.m_textures = {name: color_texture(mi, props, name) for name in COLOR_PARAMS}
 
@@ -230,9 +285,12 @@ def make_fakefur_class(mi):
 
             self.m_tangent_tex = None
             self.m_tangent = None
+            self.m_tangent_attribute = None
             t = props.get('tangent', DEFAULT_TANGENT)
             if isinstance(t, mi.Texture):
                 self.m_tangent_tex = t
+                self.m_tangent_attribute = check_tangent_texture(mi, t,
+                                                                 self.m_tangent_space)
             else:
                 try:
                     comps = [float(c) for c in t]
@@ -245,6 +303,18 @@ def make_fakefur_class(mi):
 
             self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
             self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+
+        def check_shape(self, shape):
+            """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
+            name = self.m_tangent_attribute
+            if name is None or shape.has_attribute(name):
+                return
+            have = mesh_attributes(mi, shape)
+            raise FakeFurError(
+                f'fakefur: the tangent reads the mesh attribute "{name}", which shape '
+                f'"{shape.id()}" does not have; it has ' +
+                (', '.join(f'"{a}"' for a in have) if have else 'none') +
+                (f' (did you mean "{close}"?)' if (close := nearest(name, have)) else ''))
 
         # -- parameters ----------------------------------------------------
 
