@@ -75,6 +75,13 @@ def define(text):
     return m.group(1), m.group(2)
 
 
+def view_define(text):
+    m = re.fullmatch(r'(\d+):(.*)', text)
+    if not m or int(m.group(1)) < 1:
+        raise argparse.ArgumentTypeError(f'bad value "{text}": expected N:name=value, N >= 1')
+    return int(m.group(1)), define(m.group(2))
+
+
 def vector3(text):
     try:
         v = [float(c) for c in text.split(',')]
@@ -244,23 +251,43 @@ def cmd_fit(args):
         raise CLIError('--params names no parameter')
     out = check_out(args.output or default_output(args.scene, '_fitted.xml'))
     plot = os.path.splitext(out)[0] + '.png'
+    views = [{} for _ in args.target]
+    for index, (name, value) in args.view:
+        if index > len(views):
+            raise CLIError(f'--view {index}:{name}={value}: there are only {len(views)} '
+                           'targets')
+        views[index - 1][name] = value
     variant = use_variant(pick_ad_variant(args.variant))
     defines = dict(args.define)
     try:
-        result = fit(args.scene, args.target, names, iters=args.iters, spp=args.spp or 8,
-                     lr=args.lr, defines=defines, seed=args.seed)
+        result = fit(args.scene, list(args.target), names, iters=args.iters,
+                     spp=args.spp or 8, lr=args.lr, defines=defines, seed=args.seed,
+                     views=views, stop=lambda: _interrupted, report=not args.no_report)
         with atomic_outputs([out, plot]) as (tmp_xml, tmp_png):
             fitted_xml(result, tmp_xml, defines)
             plot_fit(result, tmp_png)
     except FitError as e:
         raise CLIError(str(e))
+    for when, report in (('before', result.before), ('after', result.after)):
+        if report is not None:
+            print(f'fakefur: what the target constrains, {when} the fit:', file=sys.stderr)
+            for line in report.lines():
+                print(f'fakefur:   {line}', file=sys.stderr)
+    report = result.after or result.before
+    for w in (report.warnings() if report else []):
+        print(f'fakefur: warning: {w}', file=sys.stderr)
     for name, key in result.keys:
         v = np.asarray(result.values[key]).ravel()
         shown = ', '.join(f'{x:.4g}' for x in v[:3]) + (' ...' if v.size > 3 else '')
         print(f'fakefur: {name} = {shown}', file=sys.stderr)
-    print(f'fakefur: {len(result.losses)} iterations in {result.seconds:.1f} s ({variant}), '
-          f'loss {result.losses[0]:.4g} -> {result.losses[-1]:.4g}; -> {out}, {plot}',
-          file=sys.stderr)
+    views_text = f', {len(views)} views' if len(views) > 1 else ''
+    print(f'fakefur: {len(result.losses)} iterations in {result.seconds:.1f} s ({variant}'
+          f'{views_text}), loss {result.losses[0]:.4g} -> {result.losses[-1]:.4g}; -> {out}, '
+          f'{plot}', file=sys.stderr)
+    if result.interrupted:
+        print(f'fakefur: interrupted after {len(result.losses)} of {args.iters} iterations: '
+              f'wrote the parameters of the last one', file=sys.stderr)
+        return 130
     return 0
 
 
@@ -325,8 +352,16 @@ def build_parser():
 
     p = sub.add_parser('fit', help='fit fakefur parameters of a scene to a target image')
     p.add_argument('scene', type=existing_file, help='XML scene with a fakefur BSDF')
-    p.add_argument('target', type=existing_file,
-                   help='target image: .exr (linear) or .png (sRGB)')
+    p.add_argument('target', type=existing_file, nargs='+',
+                   help='target image(s): .exr (linear) or .png (sRGB); several are views '
+                        'fitted together (see --view)')
+    p.add_argument('--view', action='append', default=[], type=view_define,
+                   metavar='N:name=value',
+                   help='a scene parameter (an XML <default>) for target N only, e.g. '
+                        '2:light=1,0,0 (repeatable)')
+    p.add_argument('--no-report', action='store_true',
+                   help="skip the report of what the target constrains (it costs a few "
+                        "renders)")
     p.add_argument('--params', required=True, metavar='a,b,...',
                    help='fakefur parameters to fit, e.g. hair_color,density')
     p.add_argument('--iters', type=positive_int, default=100,
