@@ -338,7 +338,8 @@ class Report:
     spp, averaged over the ``averaged`` iterations that make the result}, with every
     other parameter free to compensate; ``trade_offs``: [(parameter names, eigenvalue)]
     for the groups of parameters that trade off (the normalised curvature nearly
-    vanishes along a combination of them); ``weak``: labels whose 3 sigma exceed WEAK.
+    vanishes along a combination of them) and leave one of them weakly constrained;
+    ``weak``: labels whose 3 sigma exceed WEAK.
     """
 
     def __init__(self, sigma, trade_offs, weak, kinds, averaged):
@@ -487,6 +488,9 @@ def identifiability(prob, spp, seed, averaged=None):
             groups.append((tuple(members), float(lam)))
     kinds = {label: latents[i].kind for label, i, _ in dirs}
     weak = [label for label in sigma if 3 * sigma[label] > WEAK[kinds[label]]]
+    # a trade-off matters where it leaves a parameter weakly constrained
+    weak_names = {latents[i].name for label, i, _ in dirs if label in weak}
+    groups = [g for g in groups if weak_names & set(g[0])]
     return Report(sigma, groups, weak, kinds, averaged)
 
 

@@ -61,6 +61,9 @@ DEFAULT_HAIR_COUNT = 100
 # direction, projected into the skin and lifted out of it by "lift" degrees.
 TANGENT_SPACES = ('local', 'world', 'comb')
 DEFAULT_TANGENT_SPACE = 'local'
+# Multiple scattering (docs/MODEL.md): the light the single-scattering model loses
+# comes back; false gives Goldman's model exactly.
+DEFAULT_MULTIPLE_SCATTERING = True
 
 
 def default_text(name):
@@ -74,12 +77,15 @@ def default_text(name):
         return '(' + ', '.join(f'{c:g}' for c in DEFAULT_TANGENT) + ')'
     if name == 'tangent_space':
         return DEFAULT_TANGENT_SPACE
+    if name == 'multiple_scattering':
+        return 'true' if DEFAULT_MULTIPLE_SCATTERING else 'false'
     d = FLOAT_PARAMS[name].default
     return 'none' if d is None else f'{d:g}'
 
 
 ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent',
-                                                          'tangent_space')
+                                                          'tangent_space',
+                                                          'multiple_scattering')
 
 
 class FakeFurError(ValueError):

@@ -62,7 +62,8 @@ def reference_hair(e, l, t, prm):
 
 
 def eval_fakefur(e, l, prm, components=(True, True)):
-    """eval(E, L) (BSDF times cosine) for arrays of unit vectors e, l of shape (N, 3).
+    """eval(E, L) (BSDF times cosine) for arrays of unit vectors e, l of shape (N, 3),
+    with the multiple-scattering term unless prm['multiple_scattering'] is False.
 
     Returns an (N, 3) array: one column per colour channel.
     """
@@ -80,6 +81,8 @@ def eval_fakefur(e, l, prm, components=(True, True)):
     out = np.zeros((len(e), 3))
     if components[0]:
         out += a_e[:, None] * shadow * psi_hair_d + (1 - a_e)[:, None] * skin
+        if prm.get('multiple_scattering', True):
+            out += multiple_scattering(e, l, t, prm)
     if components[1]:
         out += a_e[:, None] * shadow * psi_hair_s
     front = (e[:, 2] > 0) & (l[:, 2] > 0)
@@ -105,3 +108,75 @@ def comb_tangent(comb, n, lift_degrees):
     with np.errstate(divide='ignore', invalid='ignore'):
         h = math.cos(a) * t / norm + math.sin(a) * n
     return np.where(norm > 1e-6, h, n)
+
+
+# -- multiple scattering (docs/MODEL.md, "Multiple scattering") ---------------------
+
+_gz, _gw = np.polynomial.legendre.leggauss(6)
+_z = np.repeat(0.5 + 0.5 * _gz, 3)
+_phi = 2 * np.pi * ((np.arange(3)[None, :] + 0.5 + 0.5 * (np.arange(6)[:, None] % 2)) / 3).ravel()
+MS_QUADRATURE = np.stack([np.sqrt(1 - _z ** 2) * np.cos(_phi),
+                          np.sqrt(1 - _z ** 2) * np.sin(_phi), _z], axis=1)
+MS_WEIGHTS = np.repeat(0.5 * _gw / 3, 3)      # sum 1: int g dOmega = 2 pi sum w g
+_h = np.polynomial.hermite_e.hermegauss(4)
+MS_BETA = list(zip(_h[0], _h[1] / _h[1].sum()))
+_g = np.polynomial.legendre.leggauss(3)
+MS_PHI = list(zip(_g[0], _g[1]))
+
+
+def _opacity(x, n):
+    return 1.0 - np.exp(-x) if n == 0 else 1.0 - np.clip(1.0 - x / n, 0.0, 1.0) ** n
+
+
+def _fsurf(z, prm):
+    return 1 + prm['surface_attenuation'] * (
+        smoothstep(prm['surface_cos_min'], prm['surface_cos_max'], z) - 1)
+
+
+def white_albedo_parts(v, t, prm):
+    """(S, H_d, H_s(v), mean alpha) of the white coat by MODEL.md's quadratures, for
+    rows of unit vectors v (N, 3): S, H_d and mean alpha are scalars, H_s (N,)."""
+    k = prm['kd'] + prm['ks']
+    kd_w, ks_w = (prm['kd'] / k, prm['ks'] / k) if k > 0 else (0.5, 0.5)
+    x0, n, s = prm['density'] * prm['hair_area'], prm['hair_count'], prm['shadow']
+    q = MS_QUADRATURE
+    s_tq = np.linalg.norm(np.cross(t[None, :], q), axis=1)
+    a_q = _opacity(x0 * s_tq / q[:, 2], n)
+    wq = MS_WEIGHTS
+    mean_alpha = 2 * np.sum(wq * a_q * q[:, 2])
+    h_d = kd_w * np.sum(wq * (1 - s * a_q) * _fsurf(q[:, 2], prm) * s_tq) / np.sum(wq * s_tq)
+    c_tv = v @ t
+    s_tv = np.linalg.norm(np.cross(t[None, :], v), axis=1)
+    sigma = 1 / math.sqrt(prm['exponent'] + 2)
+    h_s = np.zeros(len(v))
+    for node, wb in MS_BETA:
+        s_b = float(np.clip(node * sigma, -1, 1))
+        c_b = math.sqrt(max(1 - s_b * s_b, 0.0))
+        c_l = s_tv * s_b - c_tv * c_b          # theta_L = pi - theta_V - beta
+        s_l = np.maximum(s_tv * c_b + c_tv * s_b, 0.0)
+        mu, rho = c_l * t[2], s_l * math.sqrt(max(1 - t[2] ** 2, 0.0))
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ratio = np.clip(-mu / rho, -1, 1)
+        phi_max = np.where(rho > 1e-7, np.arccos(ratio), np.where(mu > 0, math.pi, 0.0))
+        arc = np.zeros(len(v))
+        for node_p, wp in MS_PHI:
+            z = np.maximum(mu + rho * np.cos(phi_max * (0.5 + 0.5 * node_p)), 1e-7)
+            a = _opacity(x0 * s_l / z, n)
+            arc += 0.5 * wp * (1 - s * a) * _fsurf(z, prm)
+        h_s += wb * s_l * phi_max / math.pi * arc
+    return 1 - mean_alpha, h_d, ks_w * h_s, mean_alpha
+
+
+def multiple_scattering(e, l, t, prm):
+    """(1 - E(E)) C_ms L.z / pi, per row of e, l (MODEL.md)."""
+    ch, cs = np.asarray(prm['hair_color']), np.asarray(prm['skin_color'])
+    cp = np.asarray(prm['specular_color'])
+    s_skin, h_d, h_s, mean_alpha = white_albedo_parts(e, t, prm)
+    a_e = alpha(e, t, prm)
+    lost = np.clip(1 - (a_e * (h_d + h_s) + (1 - a_e) * s_skin), 0, 1)
+    leave = np.clip(mean_alpha * (h_d + h_s) + (1 - mean_alpha) * s_skin, 0, 1)[:, None]
+    hair = (prm['kd'] * ch + prm['ks'] * cp) * 0.5 * (prm['reflect'] + prm['transmit'])
+    albedo = np.clip(mean_alpha * hair + (1 - mean_alpha) * prm['kd_skin'] * cs, 0, 1)[None]
+    c_ms = np.where(albedo >= 1, 1.0,
+                    albedo ** 2 * leave / np.maximum(1 - albedo * (1 - leave), 1e-6))
+    return c_ms * (lost * np.maximum(l[:, 2], 0.0) / math.pi)[:, None]

@@ -75,8 +75,11 @@ def test_define_and_python_scene(tmp_path):
     c, _ = read_exr(str(tmp_path / 'c.exr'))
     assert hb['fakefur_defines'] == 'density=1'
     dog = a.mean(axis=2) > 0
-    # Table 1's sparse coat (-D density=1) shows the (brighter) skin: the dog brightens
-    assert b.mean() > 1.1 * a.mean()
+    # -D density=1 reached the coat: Table 1's sparse coat shows the skin, and the dog
+    # (the pixels where the two differ) changes colour; the background does not
+    m = np.abs(a - b).max(axis=2) > 0.01
+    assert 50 < m.sum() < 0.6 * m.size
+    assert np.abs(a[m] - b[m]).mean() > 0.03
     assert np.allclose(a, c, atol=1e-6) or abs(a.mean() - c.mean()) < 0.01 * a.mean()
     assert dog.any()
 

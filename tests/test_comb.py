@@ -213,7 +213,8 @@ def test_combed_render_has_no_speckle(variant_llvm_ad_rgb, tmp_path):
     less. Pixels at occlusion edges (where the depth jumps) are left out: every
     render has structure there. (Measured: local 0.096, combed 0.064, a constant
     world tangent 0.023, a diffuse cow 0.028; what the combed coat has above the
-    diffuse cow is its highlight turning with the combed flow over a coarse mesh.)"""
+    diffuse cow is its highlight turning with the combed flow over a coarse mesh.
+    With multiple scattering on: 0.044, 0.039 and 0.025.)"""
     from scipy import ndimage
     from fakefur_mi.comb import comb_mesh_file
     ply = str(tmp_path / 'cow.ply')
@@ -236,7 +237,9 @@ def test_combed_render_has_no_speckle(variant_llvm_ad_rgb, tmp_path):
         y = np.array(mi.render(scene, spp=64, seed=3)).mean(axis=2)
         return np.sqrt(max(np.mean((hp[0] * hp[1])[mask]), 0.0)) / np.mean(y[mask])
 
-    fur = {'type': 'fakefur', 'density': 10.0}
+    # single scattering: the multiply scattered light adds a smooth term that dilutes
+    # (but does not remove) the speckle; the tangent's own effect is measured without it
+    fur = {'type': 'fakefur', 'density': 10.0, 'multiple_scattering': False}
     local = structure(fur, obj)
     constant = structure(dict(fur, tangent=[0.0, -0.3, -1.0], tangent_space='world'), obj)
     field = structure(dict(fur, tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},

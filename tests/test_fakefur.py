@@ -217,9 +217,11 @@ FURNACE_WI = [(0.0, 0.0, 1.0), (0.5, 0.1, 0.86), (0.9, -0.3, 0.3), (-0.99, 0.0, 
          tangent=[0.3, -1, 0.2]),
 ])
 def test_white_furnace(variant_llvm_ad_rgb, config):
-    """kd + ks <= 1, colours and rho <= 1: albedo <= 1 for every wi."""
+    """Goldman's model (multiple_scattering false): kd + ks <= 1, colours and rho <= 1:
+    albedo <= 1 for every wi (MODEL.md's normalisation)."""
     d = {'type': 'fakefur', 'surface_attenuation': 0.0, 'kd_skin': 1.0,
-         'hair_color': 1.0, 'skin_color': 1.0, 'specular_color': 1.0}
+         'hair_color': 1.0, 'skin_color': 1.0, 'specular_color': 1.0,
+         'multiple_scattering': False}
     d.update(config)
     bsdf = mi.load_dict(d)
     dirs, d_omega = hemisphere_grid()
@@ -735,3 +737,69 @@ def test_llvm_too_old_is_one_sentence(monkeypatch):
     with pytest.raises(fakefur_mi.LLVMError, match='fakefur: Dr.Jit is using LLVM 15.0.7'):
         llvm.check_llvm('llvm_ad_rgb')
     llvm.check_llvm('scalar_rgb')  # scalar variants do not need LLVM
+
+
+# -- multiple scattering: energy conservation --------------------------------------
+
+MS_WI = [(0.0, 0.0, 1.0), (0.9, -0.3, 0.3), (0.0, 0.999, 0.0447)]
+
+
+@pytest.mark.parametrize('density', [0.1, 1.0, 10.0, 100.0])
+def test_multiple_scattering_white_furnace(variant_llvm_ad_rgb, density):
+    """A coat that absorbs nothing returns all the light (the default model), within the
+    accuracy of its quadratures: 0.97 to 1.04, for D A_h 0.015 to 15, shadow 0 and 0.5,
+    hair_count 100 and 0, tangents lying in the skin to standing up; Goldman's single
+    scattering on the same coats returns far less."""
+    dirs, d_omega = hemisphere_grid(160, 320)
+    white = {'type': 'fakefur', 'hair_color': 1.0, 'skin_color': 1.0, 'specular_color': 1.0,
+             'kd_skin': 1.0, 'density': density}
+    single = []
+    for shadow in (0.0, 0.5):
+        for count in (100, 0):
+            for t in ([1, 0, 0.2], [0.3, -1, 0.2], [0, 0.1, 1], [1, 1, 3]):
+                cfg = dict(white, shadow=shadow, hair_count=count, tangent=t)
+                ms = mi.load_dict(cfg)
+                ss = mi.load_dict(dict(cfg, multiple_scattering=False))
+                for wi in MS_WI:
+                    e = np.array(wi) / np.linalg.norm(wi)
+                    a = albedo(ms, e, dirs, d_omega)
+                    assert np.all((a > 0.97) & (a < 1.04)), (cfg, wi, a)
+                    single.append(albedo(ss, e, dirs, d_omega)[0])
+    print(f'density {density}: single scattering {min(single):.3f} to {max(single):.3f}')
+    if density >= 1.0:
+        assert min(single) < 0.85  # what multiple scattering brings back
+
+
+def test_multiple_scattering_furnace_render(variant_llvm_ad_rgb):
+    """The issue's furnace: a sphere in a white environment, path tracing, max_depth 64."""
+    def value(ms):
+        scene = mi.load_dict({
+            'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 64},
+            'sensor': {'type': 'perspective', 'fov': 30,
+                       'to_world': mi.ScalarTransform4f().look_at(
+                           origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                       'film': {'type': 'hdrfilm', 'width': 32, 'height': 32,
+                                'rfilter': {'type': 'box'}}},
+            'ball': {'type': 'sphere', 'bsdf': {
+                'type': 'fakefur', 'hair_color': 1.0, 'skin_color': 1.0, 'kd_skin': 1.0,
+                'density': 10.0, 'tangent': [1, 0, 0.2], 'multiple_scattering': ms}},
+            'sky': {'type': 'constant', 'radiance': 1.0}})
+        img = np.array(mi.render(scene, spp=256, seed=1)).mean(axis=2)
+        return img[12:20, 12:20].mean()  # the face-on centre
+    ss, ms = value(False), value(True)
+    print(f'furnace render: single scattering {ss:.3f}, multiple scattering {ms:.3f}')
+    assert 0.97 < ms < 1.04 and ss < 0.5
+
+
+def test_multiple_scattering_is_off_exactly(variant_llvm_ad_rgb):
+    """multiple_scattering false is MODEL.md's model: the numpy twin without the term."""
+    rng = np.random.default_rng(5)
+    e, l = upper_dirs(rng, 500), upper_dirs(rng, 500)
+    for cfg in ({}, {'density': 12.0, 'shadow': 0.9}, {'hair_count': 0, 'exponent': 80.0}):
+        bsdf = mi.load_dict(dict(cfg, type='fakefur', multiple_scattering=False))
+        got = np.array(bsdf.eval(mi.BSDFContext(), interaction(e),
+                                 mi.Vector3f(l.T.astype(np.float32)))).T
+        want = eval_fakefur(e, l, dict(DEFAULTS, multiple_scattering=False, **cfg))
+        assert np.allclose(got, want, rtol=1e-3, atol=1e-6)
+        with_ms = eval_fakefur(e, l, dict(DEFAULTS, **cfg))
+        assert np.all(with_ms >= want - 1e-12) and np.any(with_ms > want * 1.01)

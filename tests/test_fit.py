@@ -35,7 +35,14 @@ def test_recovers_known_parameters(variant_llvm_ad_rgb):
     assert np.all(np.abs(got['hair_color'] - TRUE['hair_color']) < 0.02), got
     assert abs(got['density'][0] / TRUE['density'] - 1) < 0.10, got
     assert abs(got['exponent'][0] / TRUE['exponent'] - 1) < 0.10, got
-    assert r.losses[-1] < 0.2 * r.losses[0]
+    # converged to the noise floor: the last losses are those of the true parameters
+    from fakefur_mi.fit import loss_fn
+    from fakefur_mi.scene import load_scene
+    truth = load_scene(SCENE, {'res': '64'})
+    floor = np.mean([float(np.array(loss_fn(mi.render(truth, spp=4, seed=500 + k),
+                                            mi.TensorXf(target.astype(np.float32)))).ravel()[0])
+                     for k in range(5)])
+    assert np.mean(r.losses[-10:]) < 1.5 * floor < r.losses[0], (r.losses[-10:], floor)
 
 
 def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path):

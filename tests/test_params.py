@@ -21,7 +21,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def doc_entries():
     """{name: default text} from the plugin's pluginparameters block."""
     doc = plugin.__doc__
-    block = doc[doc.index('.. pluginparameters::'):doc.index('Goldman')]
+    block = doc[doc.index('.. pluginparameters::'):doc.index("Goldman's *Fake Fur Rendering*")]
     out = {}
     for entry in re.split(r'\n \* - ', block)[1:]:
         names = [n.strip() for n in entry.splitlines()[0].split(',')]

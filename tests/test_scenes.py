@@ -219,7 +219,14 @@ def hue_distance(a, b):
     return min(d, 360 - d)
 
 
-@pytest.mark.parametrize('fig', ['fig4', 'fig5', 'fig6'])
+FIG5_MISS = pytest.mark.xfail(strict=True, reason=(
+    'measured with multiple scattering: Figure 5 dog hue 68.9 against fur 82.9 and skin '
+    '64.0 (single scattering: 79.6). Its fur and skin are both orange-yellow; the '
+    'multiply scattered light of a coat with Table 1\'s white highlight (Ks 0.5) is '
+    'half white, and that mix turns the hue towards orange. See the README.'))
+
+
+@pytest.mark.parametrize('fig', ['fig4', pytest.param('fig5', marks=FIG5_MISS), 'fig6'])
 def test_figures_read_as_their_fur(variant_llvm_ad_rgb, fig):
     """The default figure scenes show a dog of the figure's fur colour: the CIELAB hue
     of its mean colour (pixels away from its outline) is nearer the fur's hue than

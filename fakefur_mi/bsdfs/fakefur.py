@@ -63,6 +63,11 @@ Fake fur (:monosp:`fakefur`)
    - degrees in [0, 90], with ``tangent_space`` ``comb`` only: the angle of the hair
      out of the skin. (Default: 20)
    - |exposed|, |differentiable|
+ * - multiple_scattering
+   - |bool|
+   - Energy conservation: the light that single scattering loses to shadowing comes
+     back as multiply scattered light, coloured by the bounces (docs/MODEL.md);
+     ``false`` is Goldman's single-scattering model exactly. (Default: true)
  * - shadow
    - |float| or |texture|
    - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
@@ -125,8 +130,8 @@ import drjit as dr
 
 from .. import model
 from ..llvm import check_llvm
-from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT, DEFAULT_TANGENT,
-                      DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError,
+from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
+                      DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError,
                       check_hair_count, check_range, check_surface_cos, check_tangent_space,
                       srgb8_to_linear)
 
@@ -256,6 +261,8 @@ def make_fakefur_class(mi):
                                    ', '.join(f'"{n}"' for n in missing))
             self.m_use_geometry = bool(geometry)
 
+            self.m_multiple_scattering = bool(props.get('multiple_scattering',
+                                                        DEFAULT_MULTIPLE_SCATTERING))
             self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
             check_tangent_space(self.m_tangent_space)
             if 'lift' in props and self.m_tangent_space != 'comb':
@@ -353,6 +360,7 @@ def make_fakefur_class(mi):
             else:
                 p.hair_area = tx['hair_area'].eval_1(si, active)
             p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
+            p.multiple_scattering = self.m_multiple_scattering
             t = self.m_tangent if self.m_tangent_tex is None else \
                 mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
             if self.m_tangent_space == 'world':
@@ -448,6 +456,7 @@ def make_fakefur_class(mi):
             lines = [f'  {k} = {v}' for k, v in self.m_textures.items()]
             tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
             lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
+                      f'  multiple_scattering = {self.m_multiple_scattering}',
                       f'  hair_count = {self.m_hair_count}']
             return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
 
