@@ -286,20 +286,8 @@ def build():
 
 
 def write_ply(path, v, n, uv, hair, f):
-    header = ('ply\nformat binary_little_endian 1.0\n'
-              '% made by scenes/make_dachshund.py\n'.replace('%', 'comment') +
-              f'element vertex {len(v)}\n' +
-              ''.join(f'property float {c}\n' for c in
-                      ('x', 'y', 'z', 'nx', 'ny', 'nz', 'u', 'v', 'hair_x', 'hair_y', 'hair_z')) +
-              f'element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n')
-    vert = np.concatenate([v, n, uv, hair], axis=1).astype('<f4')
-    face = np.zeros(len(f), dtype=[('n', 'u1'), ('i', '<i4', 3)])
-    face['n'] = 3
-    face['i'] = f
-    with open(path, 'wb') as fh:
-        fh.write(header.encode('ascii'))
-        fh.write(vert.tobytes())
-        fh.write(face.tobytes())
+    from fakefur_mi.comb import write_ply as write_mesh_ply
+    write_mesh_ply(path, v, n, hair, f, uv, comment='made by scenes/make_dachshund.py')
 
 
 def write_obj(path, v, n, uv, f):

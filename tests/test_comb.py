@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from fakefur_numpy import comb_tangent
+from helpers import point_interaction, upper
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COW = os.path.join(ROOT, 'tests', 'data', 'cow.obj')
@@ -139,21 +140,6 @@ def test_bad_comb_input():
 
 # -- the BSDF's comb space ---------------------------------------------------------
 
-def point_interaction(n, wi_local):
-    """A one-point SurfaceInteraction with shading normal n (world) and local wi."""
-    si = dr.zeros(mi.SurfaceInteraction3f)
-    si.sh_frame = mi.Frame3f(mi.Vector3f(*[float(c) for c in n]))
-    si.n = si.sh_frame.n
-    si.wi = mi.Vector3f(*[float(c) for c in wi_local])
-    return si
-
-
-def upper(rng, k):
-    d = rng.normal(size=(k, 3))
-    d[:, 2] = np.abs(d[:, 2]) + 0.05
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 @pytest.mark.parametrize('lift', [0.0, 20.0, 60.0])
 def test_comb_space_matches_world_space(variants_all_rgb, lift):
     """tangent_space "comb" is the world tangent that the numpy twin's comb gives:
@@ -172,7 +158,7 @@ def test_comb_space_matches_world_space(variants_all_rgb, lift):
     for i in range(k):
         world = mi.load_dict({'type': 'fakefur', 'density': 3.0, 'tangent_space': 'world',
                               'tangent': [float(c) for c in t_world[i]]})
-        si = point_interaction(n[i], e[i])
+        si = point_interaction(e[i], n[i])
         wo = mi.Vector3f(*[float(c) for c in l[i]])
         got = np.array(combed.eval(ctx, si, wo)).ravel()
         want = np.array(world.eval(ctx, si, wo)).ravel()

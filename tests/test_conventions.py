@@ -14,25 +14,14 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+from helpers import point_interaction, upper
+
 CONFIGS = [
     {'density': 1.0},
     {'density': 10.0, 'exponent': 40.0, 'ks': 0.8, 'kd': 0.2},
     {'density': 4.0, 'shadow': 0.9, 'reflect': 0.3, 'transmit': 1.0, 'tangent': [0.2, -1, 0.3]},
     {'density': 200.0, 'hair_count': 0, 'exponent': 5.0},
 ]
-
-
-def point_si(wi):
-    si = dr.zeros(mi.SurfaceInteraction3f)
-    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
-    si.wi = mi.Vector3f(*[float(c) for c in wi])
-    return si
-
-
-def upper(rng, k):
-    d = rng.normal(size=(k, 3))
-    d[:, 2] = np.abs(d[:, 2]) + 0.05
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 @pytest.mark.parametrize('config', CONFIGS, ids=[str(i) for i in range(len(CONFIGS))])
@@ -47,16 +36,16 @@ def test_importance_mode_is_the_adjoint(variants_all_rgb, config):
     a_dirs, b_dirs = upper(rng, 40), upper(rng, 40)
     checked = 0
     for a, b in zip(a_dirs, b_dirs):
-        adj = np.array(bsdf.eval(importance, point_si(a), mi.Vector3f(*[float(c) for c in b]))).ravel() / b[2]
-        fwd = np.array(bsdf.eval(radiance, point_si(b), mi.Vector3f(*[float(c) for c in a]))).ravel() / a[2]
+        adj = np.array(bsdf.eval(importance, point_interaction(a), mi.Vector3f(*[float(c) for c in b]))).ravel() / b[2]
+        fwd = np.array(bsdf.eval(radiance, point_interaction(b), mi.Vector3f(*[float(c) for c in a]))).ravel() / a[2]
         assert np.all(np.isfinite(adj)) and np.all(fwd > 0)
         assert np.allclose(adj / fwd, 1.0, rtol=2e-5), (a, b, adj, fwd)
         checked += 1
     assert checked == 40
     # and the BSDF is not reciprocal: radiance mode with the directions swapped differs
     a, b = a_dirs[0], b_dirs[0]
-    f_ab = np.array(bsdf.eval(radiance, point_si(a), mi.Vector3f(*[float(c) for c in b]))).ravel() / b[2]
-    f_ba = np.array(bsdf.eval(radiance, point_si(b), mi.Vector3f(*[float(c) for c in a]))).ravel() / a[2]
+    f_ab = np.array(bsdf.eval(radiance, point_interaction(a), mi.Vector3f(*[float(c) for c in b]))).ravel() / b[2]
+    f_ba = np.array(bsdf.eval(radiance, point_interaction(b), mi.Vector3f(*[float(c) for c in a]))).ravel() / a[2]
     assert not np.allclose(f_ab, f_ba, rtol=1e-3)
 
 
@@ -127,7 +116,7 @@ def test_scalar_traverse_attributes_and_updates(variant_scalar_rgb):
 def test_plain_lists_are_accepted(variants_all_rgb):
     bsdf = mi.load_dict({'type': 'fakefur', 'density': 4.0})
     ctx = mi.BSDFContext()
-    si = point_si([0.3, 0.2, 0.93])
+    si = point_interaction([0.3, 0.2, 0.93])
     ref = np.array(bsdf.eval(ctx, si, mi.Vector3f(0.6, 0, 0.8))).ravel()
     assert np.allclose(np.array(bsdf.eval(ctx, si, [0.6, 0, 0.8])).ravel(), ref)
     assert np.allclose(np.array(bsdf.pdf(ctx, si, [0.6, 0, 0.8])).ravel(),
