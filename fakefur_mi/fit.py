@@ -441,7 +441,6 @@ def identifiability(prob, spp, seed, averaged=None):
     direction the target does not see comes out unbounded, not zero).
     """
     import drjit as dr
-    import mitsuba as mi
     latents = prob.latents
     averaged = averaged or 1
     current = _current_latents(prob)
