@@ -131,7 +131,8 @@ def default_output(scene_path, ext):
 
 
 def check_out(path):
-    """Refuse an output that cannot be written, before any work."""
+    """Refuse a default output that cannot be written, before any work (a given -o is
+    checked by its argparse type)."""
     from .images import writable_folder
     problem = writable_folder(path)
     if problem:
@@ -178,7 +179,7 @@ def use_variant(requested):
 def cmd_render(args):
     from .images import atomic_outputs, tonemap, write_exr, write_png
     from .scene import prepared_scene, render_passes
-    out = check_out(args.output or default_output(args.scene, '.exr'))
+    out = args.output or check_out(default_output(args.scene, '.exr'))
     png = os.path.splitext(out)[0] + '.png'
     variant = use_variant(args.variant)
     defines = dict(args.define)
@@ -203,7 +204,7 @@ def cmd_turntable(args):
     from PIL import Image
     from .images import atomic_outputs, contact_sheet, tonemap, write_png
     from .scene import Progress, orbit_target, orbit_transform, prepared_scene
-    out = check_out(args.output or default_output(args.scene, '.gif'))
+    out = args.output or check_out(default_output(args.scene, '.gif'))
     sheet = os.path.splitext(out)[0] + '_sheet.png'
     use_variant(args.variant)
     scene, spp = prepared_scene(args.scene, dict(args.define), args.res, args.spp)
@@ -229,7 +230,7 @@ def cmd_turntable(args):
 def cmd_figures(args):
     from .figures import render_figures
     from .images import atomic_outputs, write_png
-    out = check_out(args.output or os.path.join('renders', 'figures.png'))
+    out = args.output or check_out(os.path.join('renders', 'figures.png'))
     use_variant(args.variant)
     with atomic_outputs([out]) as (tmp,):
         write_png(tmp, render_figures(args.res, args.spp, args.seed))
@@ -249,7 +250,7 @@ def cmd_fit(args):
     names = [n.strip() for n in args.params.split(',') if n.strip()]
     if not names:
         raise CLIError('--params names no parameter')
-    out = check_out(args.output or default_output(args.scene, '_fitted.xml'))
+    out = args.output or check_out(default_output(args.scene, '_fitted.xml'))
     plot = os.path.splitext(out)[0] + '.png'
     views = [{} for _ in args.target]
     for index, (name, value) in args.view:

@@ -272,7 +272,7 @@ def eval_lobes(e, l, p):
                + lambda_skin(p.kd_skin, p.skin_color, alpha_l, l.z) * (1.0 - alpha_e))
     glossy = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent) * hair
     if getattr(p, 'multiple_scattering', False):
-        diffuse = diffuse + multiple_scattering(e, l, p)
+        diffuse = diffuse + multiple_scattering(e, l, p, alpha_e)
     return diffuse, glossy
 
 
@@ -282,15 +282,22 @@ def eval_lobes(e, l, p):
 # nodes crowd the horizon, where the opacity and f_surf change fastest) times equal
 # azimuths; ((x, y, z), weight) constants baked into the kernel, weights summing to 1
 # (int g dOmega = 2 pi sum w g).
-MS_Z, MS_AZIMUTHS = 6, 3
-_gl_z = ((-0.9324695142031521, 0.1713244923791704), (-0.6612093864662645, 0.3607615730481386),
+MS_AZIMUTHS = 3
+_GL_Z = ((-0.9324695142031521, 0.1713244923791704), (-0.6612093864662645, 0.3607615730481386),
          (-0.2386191860831909, 0.4679139345726910), (0.2386191860831909, 0.4679139345726910),
          (0.6612093864662645, 0.3607615730481386), (0.9324695142031521, 0.1713244923791704))
-MS_QUADRATURE = tuple(
-    ((math.sqrt(1 - (0.5 + 0.5 * x) ** 2) * math.cos(2 * math.pi * (j + 0.5 + 0.5 * (i % 2)) / MS_AZIMUTHS),
-      math.sqrt(1 - (0.5 + 0.5 * x) ** 2) * math.sin(2 * math.pi * (j + 0.5 + 0.5 * (i % 2)) / MS_AZIMUTHS),
-      0.5 + 0.5 * x), 0.5 * w / MS_AZIMUTHS)
-    for i, (x, w) in enumerate(_gl_z) for j in range(MS_AZIMUTHS))
+
+
+def _quadrature_point(i, x, j):
+    """Node x of z-row i (in [-1, 1]), azimuth j (rows staggered by half a step)."""
+    z = 0.5 + 0.5 * x
+    r = math.sqrt(1 - z * z)
+    phi = 2 * math.pi * (j + 0.5 + 0.5 * (i % 2)) / MS_AZIMUTHS
+    return (r * math.cos(phi), r * math.sin(phi), z)
+
+
+MS_QUADRATURE = tuple((_quadrature_point(i, x, j), 0.5 * w / MS_AZIMUTHS)
+                      for i, (x, w) in enumerate(_GL_Z) for j in range(MS_AZIMUTHS))
 # The highlight's longitudinal offset: sin(beta) = node / sqrt(p + 2), weights (the
 # 4-point Gauss-Hermite rule: sin(beta) has variance 1 / (p + 2) under cos^p).
 MS_BETA = ((-2.33441422, 0.04587585), (-0.74196378, 0.45412415),
@@ -368,22 +375,15 @@ def coat_highlight(v, p, ks_w):
     return ks_w * total
 
 
-def white_albedo(v, p, quad, ks_w):
-    """E(V): the directional albedo of the white single-scattering coat (MODEL.md)."""
-    s_skin, h_d, _ = quad
-    alpha_v = opacity_from(v, p.tangent, p.density, p.hair_area, p.hair_count)
-    return alpha_v * (h_d + coat_highlight(v, p, ks_w)) + (1.0 - alpha_v) * s_skin
-
-
-def multiple_scattering(e, l, p):
+def multiple_scattering(e, l, p, alpha_e):
     """The light the single-scattering model loses, back as multiply scattered light:
-    (1 - E(E)) C_ms L.z / pi, C_ms = A^2 E_b / (1 - A (1 - E_b)) the geometric series
-    of bounces of albedo A inside the coat, E_b the chance to leave after one."""
+    (1 - E(E)) C_ms L.z / pi, with E(E) = alpha(E) (H_d + H_s(E)) + (1 - alpha(E)) S the
+    white coat's albedo, C_ms = A^2 E_b / (1 - A (1 - E_b)) the geometric series of
+    bounces of albedo A inside the coat, E_b the chance to leave after one.
+    ``alpha_e`` is alpha(E), which eval_lobes has already."""
     kd_w, ks_w = white_weights(p)
-    quad = coat_quadrature(p, kd_w)
-    s_skin, h_d, mean_alpha = quad
+    s_skin, h_d, mean_alpha = coat_quadrature(p, kd_w)
     h_s = coat_highlight(e, p, ks_w)
-    alpha_e = opacity_from(e, p.tangent, p.density, p.hair_area, p.hair_count)
     lost = dr.clip(1.0 - (alpha_e * (h_d + h_s) + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
     leave = dr.clip(mean_alpha * (h_d + h_s) + (1.0 - mean_alpha) * s_skin, 0.0, 1.0)
     hair = (p.hair_color * p.kd + p.specular_color * p.ks) * (0.5 * (p.reflect + p.transmit))

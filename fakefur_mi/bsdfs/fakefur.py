@@ -131,9 +131,9 @@ import drjit as dr
 from .. import model
 from ..llvm import check_llvm
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
-                      DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError,
-                      check_hair_count, check_range, check_surface_cos, check_tangent_space,
-                      srgb8_to_linear)
+                      DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE,
+                      FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError, check_hair_count,
+                      check_range, check_surface_cos, check_tangent_space, srgb8_to_linear)
 
 
 def texture_range(mi, tex):
