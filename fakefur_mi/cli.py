@@ -6,6 +6,7 @@
     fakefur figures [-o OUT.png] [...]
     fakefur fit SCENE TARGET --params a,b,... [...]
     fakefur comb MESH -o OUT.ply [--comb X,Y,Z | --from X,Y,Z] [--down W] [--lift DEG]
+    fakefur view [SCENE] [-o FOLDER] [--res WxH] [--spp N] [--host H] [--port P]
 
 SCENE is a Mitsuba XML file or a Python scene script (a ``.py`` file whose
 ``make_scene(**params)`` returns a dict scene); the default is the case study's
@@ -306,6 +307,65 @@ def cmd_comb(args):
     return 0
 
 
+def port_number(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got "{text}"')
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f'must be in [0, 65535], got {value}')
+    return value
+
+
+def output_folder(text):
+    """An argument type for a folder that saved files go into (made if missing)."""
+    from .images import writable_folder
+    if os.path.exists(text) and not os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f'"{text}" is not a folder')
+    problem = writable_folder(os.path.join(text, 'probe'))
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
+def cmd_view(args):
+    import asyncio
+    import webbrowser
+    try:
+        from .webview import ViewServer
+        import aiohttp  # noqa: F401
+    except ImportError:
+        raise CLIError('fakefur view serves its page with aiohttp, which is not installed: '
+                       'pip install "fakefur_mi[view]"') from None
+    from .viewer import View, ViewError
+    variant = use_variant(args.variant)
+    if not (variant.endswith('_rgb') and variant.split('_')[0] in ('llvm', 'cuda')):
+        raise CLIError(f'fakefur view needs an llvm_*_rgb or cuda_*_rgb variant (a frame '
+                       f'must take milliseconds), not "{variant}"')
+    try:
+        view = View(args.scene, dict(args.define), res=args.res or (320, 160),
+                    spp=args.spp or 256)
+    except ViewError as e:
+        raise CLIError(str(e)) from None
+    server = ViewServer(view, args.output, host=args.host, port=args.port)
+
+    def ready(url):
+        print(f'fakefur view: {url}', flush=True)
+        print('fakefur view: Ctrl-C stops it; saved images and looks go to '
+              f'{os.path.abspath(args.output)}', file=sys.stderr, flush=True)
+        shows = os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY') or \
+            sys.platform in ('darwin', 'win32')
+        if shows and not args.no_browser:
+            threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+
+    try:
+        asyncio.run(server.serve(ready))
+    except ViewError as e:
+        raise CLIError(str(e)) from None
+    print('fakefur view: stopped', file=sys.stderr)
+    return 0
+
+
 # -- the parser --------------------------------------------------------------------
 
 def build_parser():
@@ -406,6 +466,26 @@ def build_parser():
                    help=f'smoothing, in mean edge lengths of diffusion (default '
                         f'{DEFAULT_SMOOTH:g})')
     p.set_defaults(func=cmd_comb)
+
+    p = sub.add_parser('view', help='turn the scene and tune its coat live, in the browser')
+    p.add_argument('scene', nargs='?', default=default_scene(), type=existing_file,
+                   help='XML scene or Python scene script (default: Figure 4)')
+    p.add_argument('-D', dest='define', action='append', metavar='name=value', type=define,
+                   default=[], help='set a scene parameter (an XML <default>); repeatable')
+    p.add_argument('--res', metavar='WxH', type=resolution,
+                   help='resolution to start at (default 320x160)')
+    p.add_argument('--spp', type=positive_int,
+                   help='samples per pixel to accumulate while nothing changes (default 256)')
+    p.add_argument('--variant', help='an llvm or cuda RGB variant (default: cuda, else llvm)')
+    p.add_argument('--host', default='127.0.0.1',
+                   help='address to listen on (default 127.0.0.1: this machine only)')
+    p.add_argument('--port', type=port_number, default=0,
+                   help='port (default 0: a free one; the URL says which)')
+    p.add_argument('-o', '--output', metavar='FOLDER', type=output_folder,
+                   default=os.path.join('renders', 'view'),
+                   help='where "save" writes SCENE-NNN.exr/.png/.xml (default renders/view)')
+    p.add_argument('--no-browser', action='store_true', help='do not open a browser')
+    p.set_defaults(func=cmd_view)
     return ap
 
 

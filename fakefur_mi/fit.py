@@ -17,6 +17,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from . import xmlscene
 from .images import ImageError, read_linear, tonemap, write_exr
 from .params import COLOR_PARAMS, FLOAT_PARAMS
 from .scene import Progress, SceneError, load_scene
@@ -495,19 +496,6 @@ def identifiability(prob, spp, seed, averaged=None):
 
 # -- writing the fitted scene ---------------------------------------------------
 
-def _parse_keeping_comments(path):
-    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-    return ET.parse(path, parser)
-
-
-def _replace(parent, old, new):
-    """Put ``new`` where ``old`` was, with its indentation (tail)."""
-    index = list(parent).index(old)
-    new.tail = old.tail
-    parent.remove(old)
-    parent.insert(index, new)
-
-
 def fitted_xml(result, out_path, defines=None):
     """Write the scene with the fitted values in place (bitmaps as EXRs beside it).
 
@@ -517,7 +505,7 @@ def fitted_xml(result, out_path, defines=None):
     scene; one given literally is replaced in place. The ``defines`` the fit ran with
     update their defaults too.
     """
-    tree = _parse_keeping_comments(result.scene_path)
+    tree = xmlscene.parse(result.scene_path)
     root = tree.getroot()
     base = os.path.dirname(os.path.abspath(result.scene_path))
     out_dir = os.path.dirname(os.path.abspath(out_path))
@@ -555,24 +543,13 @@ def fitted_xml(result, out_path, defines=None):
         tag = 'rgb' if name in COLOR_PARAMS and flat.size == 3 else 'float'
         el = ET.Element(tag, name=name, value=text)
         if node is not None:
-            _replace(bsdf, node, el)
+            xmlscene.replace(bsdf, node, el)
         else:  # a parameter the scene left at its default: add it, indented as the rest
-            kids = list(bsdf)
-            el.tail = kids[-1].tail if kids else '\n'
-            if kids:
-                kids[-1].tail = kids[-2].tail if len(kids) > 1 else bsdf.text
-            bsdf.append(el)
+            xmlscene.append(bsdf, el)
     # relative paths in the original stay valid from the new location
-    for s in root.iter('string'):
-        if s.get('name') == 'filename':
-            p = s.get('value')
-            if not os.path.isabs(p) and not re.match(r'^\$', p):
-                s.set('value', os.path.relpath(os.path.join(base, p), out_dir))
-    # what stands before the root (the declaration, a header comment) as it was
-    original = open(result.scene_path, encoding='utf-8').read()
-    head = original[:original.index('<' + root.tag)]
+    xmlscene.rebase_paths(root, base, out_dir)
     with open(out_path, 'w', encoding='utf-8') as f:
-        f.write(head + ET.tostring(root, encoding='unicode').replace(' />', '/>') + '\n')
+        f.write(xmlscene.to_text(root, xmlscene.head_of(result.scene_path, root.tag)))
 
 
 def pyplot():

@@ -43,7 +43,8 @@ def test_wheel_ships_the_scenes(installed):
     base, _ = installed
     names = zipfile.ZipFile(next((base / 'dist').glob('*.whl'))).namelist()
     for f in ('fakefur_mi/scenes/dachshund_fig4.xml', 'fakefur_mi/scenes/dachshund.py',
-              'fakefur_mi/scenes/meshes/dachshund.ply', 'fakefur_mi/scenes/make_dachshund.py'):
+              'fakefur_mi/scenes/meshes/dachshund.ply', 'fakefur_mi/scenes/make_dachshund.py',
+              'fakefur_mi/static/view.html'):
         assert f in names, f
     assert not [n for n in names if n.startswith('scenes/') or n.startswith('tests/')]
 
@@ -69,6 +70,13 @@ def test_installed_render_from_anywhere(installed, tmp_path):
         'fakefur: error: fakefur fit draws its plot with matplotlib, which is not '
         'installed: pip install "fakefur_mi[fit]"')
     assert 'fit' not in os.listdir(tmp_path)
+    # and so does the viewer
+    r = subprocess.run([str(env_dir / 'bin' / 'fakefur'), 'view', '--no-browser'],
+                       cwd=tmp_path, env=clean, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == (
+        'fakefur: error: fakefur view serves its page with aiohttp, which is not installed: '
+        'pip install "fakefur_mi[view]"')
     # the entry point that Mitsuba 3.10 uses, and what it does
     code = ('import importlib.metadata as m, mitsuba as mi; '
             'ep = [e for e in m.entry_points(group="mitsuba") if e.name == "fakefur"]; '

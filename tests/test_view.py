@@ -1,0 +1,245 @@
+"""``fakefur view`` without a browser: controls, checks, updates, the saved look.
+
+The page itself is tested in a real browser in tests/test_view_browser.py.
+"""
+
+import os
+import stat
+import xml.etree.ElementTree as ET
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from fakefur_mi.images import read_exr
+from fakefur_mi.params import COLOR_PARAMS, FLOAT_PARAMS
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+XML = os.path.join(ROOT, 'scenes', 'dachshund_fig4.xml')
+PY = os.path.join(ROOT, 'scenes', 'dachshund_fig4.py')
+RES = (64, 32)
+
+
+@pytest.fixture
+def view(variant_llvm_ad_rgb):
+    from fakefur_mi.viewer import View
+    return View(XML, res=RES, spp=4)
+
+
+def specs(v):
+    return {c['id']: c for c in v.specs()}
+
+
+def test_a_control_for_every_fakefur_parameter(view):
+    """Every float and colour parameter the BSDF has, hair_count and the two kernel
+    switches; log sliders for density, hair area and exponent; light and render."""
+    s = specs(view)
+    have = {k[len('dog.bsdf.'):] for k in s if k.startswith('dog.bsdf.')}
+    floats = {n for n in FLOAT_PARAMS if n not in ('length', 'radius_base', 'radius_tip',
+                                                    'lift')}  # not in this scene
+    assert have == set(COLOR_PARAMS) | floats | {'hair_count', 'multiple_scattering',
+                                                  'tangent_space'}
+    for name in ('density', 'hair_area', 'exponent'):
+        assert s[f'dog.bsdf.{name}']['kind'] == 'log'
+    for c in s.values():
+        if 'min' in c and c['kind'] != 'vector':
+            assert c['min'] <= c['value'] <= c['max'], c
+    assert s['dog.bsdf.hair_color']['kind'] == 'color'
+    assert s['dog.bsdf.hair_color']['value'] == '#d19275'   # Figure 4's sRGB (209, 146, 117)
+    assert s['dog.bsdf.density']['value'] == 20
+    assert {'key.azimuth', 'key.elevation', 'key.strength', 'ambient.strength',
+            'render.spp', 'render.width', 'render.height'} <= set(s)
+    # the key light comes from world (-1, 1, -1): azimuth -135, elevation 35.26 degrees
+    assert s['key.azimuth']['value'] == pytest.approx(-135, abs=1e-3)
+    assert s['key.elevation']['value'] == pytest.approx(np.degrees(np.arcsin(1 / np.sqrt(3))),
+                                                        abs=1e-3)
+
+
+@pytest.mark.parametrize('values, words', [
+    ({'dog.bsdf.shadow': 1.5}, ['"shadow"', '[0, 1]', '1.5']),
+    ({'dog.bsdf.density': -1.0}, ['"density"', '>= 0', '-1']),
+    ({'dog.bsdf.density': float('nan')}, ['"density"', 'finite', 'nan']),
+    ({'dog.bsdf.kd': float('inf')}, ['"kd"', 'finite']),
+    ({'dog.bsdf.kd': 'high'}, ['"kd"', 'number', "'high'"]),
+    ({'dog.bsdf.kd': True}, ['"kd"', 'number']),
+    ({'dog.bsdf.densty': 3.0}, ['unknown control', '"dog.bsdf.densty"',
+                                'did you mean "dog.bsdf.density"']),
+    ({'dog.bsdf.hair_count': 0.5}, ['"hair_count"', '0.5']),
+    ({'dog.bsdf.hair_color': 'red'}, ['"hair_color"', '#rrggbb', "'red'"]),
+    ({'dog.bsdf.hair_color': [1, -1, 0]}, ['"hair_color"', '>= 0']),
+    ({'dog.bsdf.surface_cos_min': 0.5}, ['"surface_cos_min"', '<=', '"surface_cos_max"']),
+    ({'dog.bsdf.tangent_space': 'polar'}, ['"tangent_space"', 'local, world, comb']),
+    ({'dog.bsdf.multiple_scattering': 'yes'}, ['"multiple_scattering"', 'true or false']),
+    ({'render.width': 100000}, ['"width"', '[16, 2048]', '100000']),
+    ({'render.spp': 0}, ['"spp"', '0']),
+    ({'key.elevation': 100.0}, ['"elevation"', '"key"', '[-90.0, 90.0]', '100']),
+    ({'key.strength': -2.0}, ['"strength"', '"key"', '>= 0']),
+    ({}, ['expected values']),
+])
+def test_bad_values_are_refused_with_a_line_that_names_them(view, values, words):
+    from fakefur_mi.viewer import ViewError
+    before = dict(view.values), specs(view)
+    with pytest.raises(ViewError) as e:
+        view.set(values)
+    message = str(e.value)
+    assert '\n' not in message
+    for w in words:
+        assert w in message, message
+    assert (dict(view.values), specs(view)) == before  # nothing changed
+
+
+def test_bad_camera_moves_are_refused(view):
+    from fakefur_mi.viewer import ViewError
+    for kwargs in ({'orbit': (float('nan'), 0)}, {'pan': ('a', 0)}, {'zoom': 0.0},
+                   {'zoom': 1e9}):
+        with pytest.raises(ViewError):
+            view.move(**kwargs)
+    assert view.camera_to_world is None
+
+
+def test_changes_compile_no_kernel_and_change_the_image(view):
+    """Parameters, camera and light go through mi.traverse + update(): after the first
+    frame, no kernel is compiled (Dr.Jit's kernel history), and each change shows."""
+    view.render_frame()
+    first = view.image()
+    changes = [lambda: view.set({'dog.bsdf.density': 3.0}),
+               lambda: view.set({'dog.bsdf.hair_color': '#3060ff', 'dog.bsdf.shadow': 0.2}),
+               lambda: view.set({'dog.bsdf.hair_count': 1}),
+               lambda: view.set({'key.azimuth': 40.0, 'key.strength': 3.0}),
+               lambda: view.set({'ambient.strength': 0.05}),
+               lambda: view.move(orbit=(25, -8)),
+               lambda: view.move(pan=(4, 2), zoom=0.8)]
+    images = []
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()  # clear
+        for change in changes:
+            change()
+            assert view.spp == 0  # the image restarts
+            view.render_frame()
+            images.append(view.image())
+        history = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    compiled = [h for h in history if h['type'] == dr.KernelType.JIT and not h['cache_hit']]
+    assert not compiled, f'{len(compiled)} kernels compiled by a change'
+    diffs = [float(np.abs(after - before).mean())
+             for before, after in zip([first] + images, images)]
+    assert min(diffs) > 1e-3, diffs
+
+
+def test_frames_accumulate(view):
+    """Progressive: the mean of 1-spp frames; its noise falls as 1/sqrt(spp)."""
+    for _ in range(4):
+        view.render_frame()
+    a = view.image()
+    assert view.spp == 4
+    ref = np.array(mi.render(view.scene, spp=64, seed=99))
+    one = np.array(mi.render(view.scene, spp=1, seed=98))
+    e4, e1 = np.mean((a - ref) ** 2), np.mean((one - ref) ** 2)
+    assert e4 < 0.5 * e1   # 1/4 of the variance, with the reference's own noise
+
+
+def test_kernel_switches_reload_and_keep_what_was_set(view):
+    view.set({'dog.bsdf.density': 4.0})
+    view.move(orbit=(30, 0))
+    camera = view.camera_to_world.copy()
+    view.render_frame()
+    ms = view.image()
+    view.set({'dog.bsdf.multiple_scattering': False})
+    s = specs(view)
+    assert s['dog.bsdf.multiple_scattering']['value'] is False
+    assert s['dog.bsdf.density']['value'] == 4.0
+    assert np.array_equal(view.camera_to_world, camera)
+    view.render_frame()
+    ss = view.image()
+    assert ss.mean() < ms.mean()  # single scattering loses light (the furnace)
+
+
+def render_saved(path, spp, tmp_path):
+    from fakefur_mi.cli import main
+    out = tmp_path / 'again.exr'
+    assert main(['render', str(path), '-o', str(out), '--spp', str(spp),
+                 '--variant', 'llvm_ad_rgb']) == 0
+    return read_exr(str(out))[0]
+
+
+@pytest.mark.parametrize('scene', [XML, PY], ids=['xml', 'py'])
+def test_the_saved_look_renders_exactly_as_the_view(variant_llvm_ad_rgb, scene, tmp_path):
+    """Change parameters, lights, camera, resolution; save; `fakefur render` of the
+    saved XML gives the image the view's scene gives (same spp and seed)."""
+    from fakefur_mi.scene import render_passes
+    from fakefur_mi.viewer import View
+    view = View(scene, res=RES, spp=4)
+    view.set({'dog.bsdf.density': 7.5, 'dog.bsdf.hair_color': '#40a0c0',
+              'dog.bsdf.exponent': 55.0, 'dog.bsdf.hair_count': 12,
+              'key.azimuth': 60.0, 'key.elevation': 20.0, 'key.strength': 2.5,
+              'ambient.strength': 0.1, 'render.width': 72, 'render.height': 40,
+              'render.spp': 3})
+    view.move(orbit=(-40, 12), pan=(3, -2), zoom=0.7)
+    view.render_frame()
+    old_mask = os.umask(0o027)
+    try:
+        exr, png, xml = view.save(tmp_path / 'looks')
+    finally:
+        os.umask(old_mask)
+    assert [os.path.basename(p) for p in (exr, png, xml)] == [
+        f'dachshund_fig4-001{e}' for e in ('.exr', '.png', '.xml')]
+    assert sorted(os.listdir(tmp_path / 'looks')) == sorted(os.path.basename(p)
+                                                             for p in (exr, png, xml))
+    for p in (exr, png, xml):
+        assert stat.S_IMODE(os.stat(p).st_mode) == 0o640
+    img, header = read_exr(exr)
+    assert img.shape == (40, 72, 3) and header['fakefur_spp'] == '1'
+    expect = render_passes(view.scene, 3, 0, progress=False)
+    again = render_saved(xml, 3, tmp_path)
+    assert again.shape == expect.shape
+    assert np.max(np.abs(again - expect)) <= 1e-5 * max(1.0, float(expect.max()))
+    if scene == XML:  # the scene keeps its <default>: -D density still works on it
+        root = ET.parse(xml).getroot()
+        assert next(d for d in root.iter('default')).get('value') == '7.5'
+    # a second save does not overwrite the first
+    assert os.path.basename(view.save(tmp_path / 'looks')[0]) == 'dachshund_fig4-002.exr'
+
+
+def test_a_python_scene_becomes_the_same_xml_scene(variant_llvm_ad_rgb):
+    """The dict scene as a tree loads to the scene mi.load_dict makes (same image)."""
+    from fakefur_mi import xmlscene
+    from fakefur_mi.scene import run_scene_script, set_resolution
+    d = run_scene_script(PY, {'density': 5})
+    a = mi.load_dict(d)
+    b = mi.load_string(xmlscene.to_text(xmlscene.dict_to_tree(d)))
+    for s in (a, b):
+        set_resolution(s, RES)
+    ia, ib = (np.array(mi.render(s, spp=2, seed=1)) for s in (a, b))
+    assert np.max(np.abs(ia - ib)) <= 1e-5
+
+
+def test_number_reads_back_as_the_same_float():
+    from fakefur_mi.xmlscene import number
+    rng = np.random.default_rng(0)
+    xs = np.concatenate([rng.standard_normal(500) * 10.0 ** rng.integers(-30, 30, 500),
+                         [0.0, 1.0, -2.5e-5, 3e9, 0.1]]).astype(np.float32)
+    for x in xs:
+        assert np.float32(float(number(x))) == x
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--port', '70000'], ['--port', '[0, 65535]', '70000']),
+    (['--port', 'http'], ['--port', 'whole number']),
+    (['--res', '320'], ['--res', 'WIDTHxHEIGHT']),
+    (['-o', XML], ['-o', 'is not a folder']),
+    (['--variant', 'scalar_rgb'], ['llvm_*_rgb or cuda_*_rgb', 'scalar_rgb']),
+    (['--host', '203.0.113.7'], ['cannot serve on 203.0.113.7']),
+])
+def test_view_command_refuses_bad_input_in_one_line(args, words, capsys, tmp_path):
+    from fakefur_mi.cli import main
+    out = [] if '-o' in args else ['-o', str(tmp_path / 'saved')]
+    assert main(['view', '--no-browser', *args, *out]) != 0
+    err = [line for line in capsys.readouterr().err.splitlines()
+           if line.strip() and not line.startswith('fakefur: using variant')]
+    assert len(err) == 1 and err[0].startswith('fakefur: error: '), err
+    for w in words:
+        assert w in err[0], err[0]
+    assert not (tmp_path / 'saved').exists()
