@@ -4,11 +4,20 @@ On the furred sphere and the Dachshund of speed_vs_error.py, converged renders o
 explicit strands (fakefur_strand) are made for two views and two lights. The
 fake coat's kd, ks, exponent, shadow and density are fitted (fakefur_mi.fit) to
 the strands in one view and light (A/A) only; the script reports mean CIEDE2000
-and relative MSE of fake fur against the strands for every view and light,
-before and after the fit, so that the fit is seen to generalise rather than to
-memorise one image. Writes benchmarks/results/fit_to_strands.md and .png.
+(over the object and away from its silhouette) and relative MSE of fake fur
+against the strands for every view and light, before and after the fit, so that
+the fit is seen to generalise rather than to memorise one image.
 
-    .venv/bin/python benchmarks/fit_to_strands.py [--quick]
+``--reference single`` (the default): MODEL.md's hair on the strands and both
+sides single scattering (depth 2), fake fur with ``multiple_scattering`` false;
+writes benchmarks/results/fit_to_strands.md and .png. ``--reference fibre``: the
+fibre-normalised hair, strands to depth 32 (Russian roulette from 16), against fake
+fur's default (multiple scattering) at depth 3 (the sphere is convex; the
+Dachshund's floor bounces once); writes fit_to_strands_fibre.md and .png.
+``--reference hair``: the same with Mitsuba's ``hair`` BSDF on the strands
+(fit_to_strands_hair.md and .png).
+
+    .venv/bin/python benchmarks/fit_to_strands.py [--quick] [--reference single|fibre|hair]
 """
 
 import argparse
@@ -63,7 +72,10 @@ def fake_with(scene_dict, key, values):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true')
+    ap.add_argument('--reference', choices=('single', 'fibre', 'hair'), default='single')
     args = ap.parse_args()
+    fibre = args.reference != 'single'   # the multi-bounce references
+    stem = 'fit_to_strands' + ('' if not fibre else '_' + args.reference)
     import mitsuba as mi
     from fakefur_mi import metrics
     from fakefur_mi.images import tonemap
@@ -78,21 +90,42 @@ def main():
     iters = 60 if args.quick else 150
     cases = {'sphere': B.sphere_case(mi, 41700.0, res=(96, 96)),
              'dachshund': B.dachshund_case(mi, res=(240, 120))}
-    lines = ['# Fake fur fitted to real fur', '',
-             f'Machine: {platform.machine()}, {os.cpu_count()} cores; {variant}. Strand '
-             f'references at {ref_spp} spp; fit on view A, light A ({iters} Adam iterations, '
-             f'8 spp, relative L2); parameters {", ".join(PARAMS)}. Errors over the furred '
-             'object.', '']
+    hair = {'fibre': 'the fibre-normalised hair', 'hair': "Mitsuba's hair BSDF"}.get(
+        args.reference)
+    what = (f'multi-bounce strands with {hair} (depth 32), fake fur with multiple '
+            'scattering (depth 3)' if fibre else 'single scattering on both sides (depth 2)')
+    lines = ['# Fake fur fitted to real fur' + (': multi-bounce' if fibre else ''), '',
+             f'Machine: {platform.machine()}, {os.cpu_count()} cores; {variant}. {what}. '
+             f'Strand references at {ref_spp} spp; fit on view A, light A ({iters} Adam '
+             f'iterations, 8 spp, relative L2); parameters {", ".join(PARAMS)}. Errors over '
+             'the furred object, and away from its silhouette (the object eroded by 3 '
+             'pixels).', '']
     panels = []
     for name, case in cases.items():
+        if fibre:
+            case['scene']['integrator'] = {'type': 'path', 'max_depth': 3}
+            case['scene'][case['key']]['bsdf'].pop('multiple_scattering', None)
+        else:
+            case['scene'][case['key']]['bsdf']['multiple_scattering'] = False
         st, strand_dict, _ = B.grow(mi, case, work)
+        if fibre:
+            from fakefur_mi import strands as S
+            sd = strand_dict[case['key'] + '_strands']['bsdf']
+            kind = ({'bsdf': 'hair'} if args.reference == 'hair'
+                    else {'normalization': 'fibre'})
+            strand_dict = S.strand_scene(case['scene'], case['key'],
+                                         strand_dict[case['key'] + '_strands']['filename'],
+                                         sd['tangents'], **kind)
+            strand_dict['integrator'] = {'type': 'path', 'max_depth': 32, 'rr_depth': 16}
         cond = conditions(mi, name)
-        refs, masks = {}, {}
+        refs, masks, inner = {}, {}, {}
         t0 = time.perf_counter()
         for c, (view, light) in cond.items():
             refs[c] = np.array(mi.render(mi.load_dict(with_condition(strand_dict, view, light)),
                                          spp=ref_spp, seed=11))[..., :3]
             masks[c] = B.object_mask(mi, with_condition(case['scene'], view, light), case['key'])
+            inner[c] = B.object_mask(mi, with_condition(case['scene'], view, light),
+                                     case['key'], dilate=-3)
         t_refs = time.perf_counter() - t0
         train = ('A', 'A')
         fake_dict = case['scene']
@@ -107,8 +140,8 @@ def main():
                   f'{r.seconds:.1f} s, loss {r.losses[0]:.4g} -> {r.losses[-1]:.4g}.', '',
                   '| parameter | start | fitted |', '|---|---:|---:|']
         lines += [f'| {n} | {start[n]:.4g} | {fitted[n]:.4g} |' for n in PARAMS]
-        lines += ['', '| view, light | CIEDE2000 before | after | rel. MSE before | after |',
-                  '|---|---:|---:|---:|---:|']
+        lines += ['', '| view, light | CIEDE2000 before | after | interior before | after '
+                  '| rel. MSE before | after |', '|---|---:|---:|---:|---:|---:|---:|']
         row = []
         for c, (view, light) in cond.items():
             out = {}
@@ -116,9 +149,11 @@ def main():
                 d = with_condition(fake_with(fake_dict, case['key'], values), view, light)
                 img = np.array(mi.render(mi.load_dict(d), spp=256, seed=3))[..., :3]
                 out[label] = (metrics.ciede2000(img, refs[c], masks[c]),
-                              metrics.rel_mse(img, refs[c], masks[c]), img)
+                              metrics.rel_mse(img, refs[c], masks[c]), img,
+                              metrics.ciede2000(img, refs[c], inner[c]))
             tag = f'{c[0]}, {c[1]}' + (' (fitted)' if c == train else '')
             lines.append(f'| {tag} | {out["before"][0]:.2f} | {out["after"][0]:.2f} | '
+                         f'{out["before"][3]:.2f} | {out["after"][3]:.2f} | '
                          f'{out["before"][1]:.4f} | {out["after"][1]:.4f} |')
             row.append(np.concatenate([tonemap(refs[c]), tonemap(out['before'][2]),
                                        tonemap(out['after'][2])], axis=0))
@@ -127,14 +162,14 @@ def main():
     for f in os.listdir(work):
         os.remove(os.path.join(work, f))
     os.rmdir(work)
-    with open(os.path.join(OUT, 'fit_to_strands.md'), 'w') as fh:
+    with open(os.path.join(OUT, stem + '.md'), 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
     from fakefur_mi.images import hstack, label_image, vstack, write_png
     blocks = [label_image(hstack(row), [name]) for name, row in panels]
     w = max(b.shape[1] for b in blocks)
     blocks = [np.pad(b, ((0, 0), (0, w - b.shape[1]), (0, 0)), constant_values=255)
               for b in blocks]
-    write_png(os.path.join(OUT, 'fit_to_strands.png'), label_image(vstack(blocks), [
+    write_png(os.path.join(OUT, stem + '.png'), label_image(vstack(blocks), [
         'columns (view, light): A/A (fitted), A/B, B/A, B/B; rows: strands, fake fur '
         'before the fit, after']))
     print('\n'.join(lines))

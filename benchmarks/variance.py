@@ -5,7 +5,8 @@ times with independent seeds: the relative variance per pixel (variance over the
 renders / the mean squared), averaged over the dog's pixels, for the fakefur coat and
 for a `diffuse` dog whose reflectance gives the same mean brightness; and the time per
 sample of each (medians of alternating renders). Printed as ratios, fakefur / diffuse,
-with the multiple-scattering default and with Goldman's single scattering.
+with the multiple-scattering default and with Goldman's single scattering. The times are
+medians of renders alternating between the two dogs.
 
     .venv/bin/python benchmarks/variance.py [--renders N] [--res WxH]
 """
@@ -37,17 +38,25 @@ def dog_mask(mi, res):
 
 
 def stats(mi, scene, mask, renders):
-    imgs, times = [], []
-    for k in range(renders):
-        t0 = time.perf_counter()
-        img = np.array(mi.render(scene, spp=1, seed=1000 + k))[..., :3].mean(axis=2)
-        times.append(time.perf_counter() - t0)
-        imgs.append(img)
-    imgs = np.stack(imgs)
+    imgs = np.stack([np.array(mi.render(scene, spp=1, seed=1000 + k))[..., :3].mean(axis=2)
+                     for k in range(renders)])
     mean = imgs.mean(axis=0)
     var = imgs.var(axis=0, ddof=1)
     rel = var[mask] / np.maximum(mean[mask], 1e-6) ** 2
-    return float(np.mean(rel)), float(mean[mask].mean()), statistics.median(times[2:])
+    return float(np.mean(rel)), float(mean[mask].mean())
+
+
+def frame_times(mi, scenes, renders):
+    """Median time per 1-spp frame of each scene, renders alternating between them."""
+    import drjit as dr
+    times = [[] for _ in scenes]
+    for k in range(renders + 2):
+        for i, scene in enumerate(scenes):
+            t0 = time.perf_counter()
+            dr.eval(mi.render(scene, spp=1, seed=5000 + k))
+            if k >= 2:
+                times[i].append(time.perf_counter() - t0)
+    return [statistics.median(t) for t in times]
 
 
 def main():
@@ -74,8 +83,9 @@ def main():
             got = np.array(mi.render(diff, spp=64, seed=2))[..., :3].mean(axis=2)[mask].mean()
             refl = float(np.clip(refl * target / got, 0.01, 0.99))
         diff = mi.load_dict(dog_scene(mi, {'type': 'diffuse', 'reflectance': refl}, res))
-        rv_f, m_f, t_f = stats(mi, fur_scene, mask, args.renders)
-        rv_d, m_d, t_d = stats(mi, diff, mask, args.renders)
+        rv_f, m_f = stats(mi, fur_scene, mask, args.renders)
+        rv_d, m_d = stats(mi, diff, mask, args.renders)
+        t_f, t_d = frame_times(mi, (fur_scene, diff), args.renders)
         label = 'multiple scattering (default)' if ms else 'single scattering'
         print(f'{label}: relative variance fakefur {rv_f:.3f} (mean {m_f:.4f}), diffuse '
               f'{rv_d:.3f} (mean {m_d:.4f}, reflectance {refl:.3f}): ratio {rv_f / rv_d:.2f}; '

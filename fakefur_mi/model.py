@@ -183,6 +183,124 @@ def psi_specular(ks, specular_color, cone, p):
     return specular_color * (ks * cone_lobe(cone, p))
 
 
+# -- the fibre-normalised reference hair (strands; docs/MODEL.md) --------------
+
+# I0's series holds to float32 precision below this argument; above it the
+# asymptotic expansion of log I0 does.
+I0_SERIES_MAX = 12.0
+I0_TERMS = 16
+LOG_2PI = math.log(2.0 * math.pi)
+
+
+def bessel_i0(x):
+    """I_0(x), the modified Bessel function, by its series (x <= I0_SERIES_MAX)."""
+    q = 0.25 * x * x
+    term = x * 0.0 + 1.0
+    total = term
+    for k in range(1, I0_TERMS):
+        term = term * q / float(k * k)
+        total = total + term
+    return total
+
+
+def log_bessel_i0_scaled(x):
+    """log I_0(x) - x for x >= 0: the series below I0_SERIES_MAX, above it the
+    asymptotic expansion -log(2 pi x)/2 + log(1 + 1/(8x) + 9/(128x^2) + 225/(3072x^3))
+    (relative error < 1e-5 at x = 12)."""
+    big = x > I0_SERIES_MAX
+    xs = dr.select(big, 0.0, x)
+    xb = dr.select(big, x, I0_SERIES_MAX)
+    u = 1.0 / xb
+    asym = -0.5 * (LOG_2PI + dr.log(xb)) + log1p(u * (0.125 + u * (9.0 / 128.0 +
+                                                                     u * (225.0 / 3072.0))))
+    return dr.select(big, asym, dr.log(bessel_i0(xs)) - xs)
+
+
+def fibre_variance(p):
+    """v = 1/p: the longitudinal variance of a cos^p lobe (cos^p x ~ exp(-p x^2 / 2)),
+    kept in [1e-4, 1e4] (p = 0: a uniform lobe)."""
+    return 1.0 / dr.clip(p, 1e-4, 1e4)
+
+
+def longitudinal_lobe(c_te, s_te, c_tl, s_tl, v):
+    """d'Eon et al. (2011)'s M_v(theta_E, theta_L), sin theta = T.V, cos theta = |T x V|:
+
+        M = exp(-sin_E sin_L / v) I_0(cos_E cos_L / v) / (2 v sinh(1/v))
+
+    integral of M cos theta_L d theta_L over [-pi/2, pi/2] = 1 for every theta_E; it
+    peaks on the mirror cone (theta_L = -theta_E). Evaluated as one exponential of
+    log terms where v is small, so that nothing overflows at p = 1e4."""
+    a = s_te * s_tl / v
+    b = c_te * c_tl / v
+    small = v <= 0.1
+    # 1/(2 v sinh(1/v)) = exp(-1/v) / (v (1 - exp(-2/v))); a - b - 1/v = (cone - 1)/v,
+    # taken as one difference so that the large a, b and 1/v do not cancel in float32
+    vs = dr.select(small, v, 0.1)
+    cone = s_te * s_tl - c_te * c_tl
+    log_m = ((cone - 1.0) / vs + log_bessel_i0_scaled(dr.select(small, a, 0.0))
+             - dr.log(vs) - dr.log(1.0 - dr.exp(-2.0 / vs)))
+    vb = dr.select(small, 1.0, v)
+    ab = dr.select(small, 0.0, a)
+    bb = dr.select(small, 0.0, b)
+    m_big = dr.exp(-bb) * bessel_i0(dr.minimum(ab, I0_SERIES_MAX)) / (
+        2.0 * vb * dr.sinh(1.0 / vb))
+    return dr.select(small, dr.exp(dr.minimum(log_m, 80.0)), m_big)
+
+
+def psi_fibre(kd, hair_color, ks, specular_color, p, geo):
+    """The reference hair as a fibre that scatters into the whole sphere (no cosine):
+    its integral over all L is K_d C_h + K_s C_p for every E (times f_dir <= 1)."""
+    diffuse = kd * hair_color * geo.s_tl * (INV_PI * INV_PI)
+    m = longitudinal_lobe(geo.c_te, geo.s_te, geo.c_tl, geo.s_tl, fibre_variance(p))
+    specular = ks * specular_color * m * (0.5 * INV_PI)
+    return diffuse, specular
+
+
+
+def sample_longitudinal(c_te, s_te, v, u1, u2):
+    """(sin theta_L, cos theta_L) drawn exactly from M_v(theta_E, .) cos theta_L: a
+    von Mises-Fisher direction of concentration 1/v about the mirror direction, of
+    which M is the longitude's density (d'Eon et al. 2011; pbrt-v4's sampling)."""
+    x = dr.maximum(u1 + (1.0 - u1) * dr.exp(-2.0 / v), 1e-7)
+    cos_t = dr.maximum(1.0 + v * dr.log(x), -1.0)
+    sin_t = dr.sqrt(dr.maximum(1.0 - cos_t * cos_t, 0.0))
+    sin_l = dr.clip(-cos_t * c_te + sin_t * dr.cos(2.0 * math.pi * u2) * s_te, -1.0, 1.0)
+    return sin_l, dr.sqrt(dr.maximum(1.0 - sin_l * sin_l, 0.0))
+
+
+def fibre_specular_probability(kd, hair_color, ks, specular_color):
+    """Probability of sampling the fibre's highlight lobe rather than the uniform sphere:
+    the lobes' albedos, K_s C_p and K_d C_h (colour means)."""
+    w_s = ks * dr.mean(specular_color)
+    total = w_s + kd * dr.mean(hair_color)
+    return dr.select(total > 0.0, w_s / dr.select(total > 0.0, total, 1.0), 0.5)
+
+
+def fibre_pdf(geo, p, p_spec):
+    """Density of ``sample_fibre``: (1 - p_spec) / (4 pi) + p_spec M_v / (2 pi)."""
+    m = longitudinal_lobe(geo.c_te, geo.s_te, geo.c_tl, geo.s_tl, fibre_variance(p))
+    return (1.0 - p_spec) * (0.25 * INV_PI) + p_spec * m * (0.5 * INV_PI)
+
+
+def sample_fibre(e, t, p, p_spec, sample1, sample2):
+    """L from the fibre's mixture: the highlight's longitude exactly (sample2) and a
+    uniform azimuth about T (sample1, rescaled), or a uniform direction on the sphere.
+    Returns (L, glossy)."""
+    vec = type(e)
+    glossy = sample1 < p_spec
+    u = dr.select(glossy, sample1 / dr.select(glossy, p_spec, 1.0), 0.0)
+    c_te = dr.dot(t, e)
+    s_te = dr.norm(dr.cross(t, e))
+    sin_l, cos_l = sample_longitudinal(c_te, s_te, fibre_variance(p), sample2.x, sample2.y)
+    a, b = coordinate_system(t)
+    sp, cp = dr.sincos(2.0 * math.pi * u)
+    l_lobe = t * sin_l + (a * cp + b * sp) * cos_l
+    z = 1.0 - 2.0 * sample2.x
+    r = dr.sqrt(dr.maximum(1.0 - z * z, 0.0))
+    su, cu = dr.sincos(2.0 * math.pi * sample2.y)
+    l_sphere = vec(r * cu, r * su, z)
+    return dr.select(glossy, l_lobe, l_sphere), glossy
+
 # -- shadows and the blend (steps 2a, 2c-2e) ---------------------------------
 
 def hair_shadow(shadow, alpha_l):
@@ -202,13 +320,29 @@ def blend(alpha_e, hair, skin):
 
 # -- sampling the highlight ---------------------------------------------------
 
+def horizon_arc(c_tl, s_tl, t_z):
+    """phi_max in [0, pi]: on the cone of directions L with T.L = c_tl (|T x L| = s_tl),
+    L.z = mu + rho cos(phi) with mu = c_tl T.z, rho = s_tl sqrt(1 - T.z^2) (phi about T,
+    from the skin normal's side), so the cone is above the skin for |phi| < phi_max."""
+    mu = c_tl * t_z
+    rho = s_tl * dr.sqrt(dr.maximum(1.0 - t_z * t_z, 0.0))
+    flat = rho <= EPS
+    cos_max = dr.select(flat, dr.select(mu > 0.0, -1.0, 1.0),
+                        dr.clip(-mu / dr.select(flat, 1.0, rho), -1.0, 1.0))
+    return dr.acos(cos_max)
+
+
 def sample_cone(e, t, p, u_r, u_a, u_phi):
-    """Sample L around the mirror cone of E: offset beta ~ cos^p, azimuth uniform.
+    """Sample L around the mirror cone of E: offset beta ~ cos^p, azimuth uniform over
+    the part of the cone above the skin.
 
     beta is drawn exactly from cos^p on [-pi/2, pi/2] by Ulrich's method: with
     u_r, u_a uniform, sin(beta) = sqrt(1 - u_r^(2/p)) cos(2 pi u_a). The hair
     angle of L is theta_L = pi - theta_E - beta; samples with theta_L outside
-    [0, pi] are invalid (the returned flag is False). Returns (L, valid).
+    [0, pi], or whose cone lies wholly below the skin, are invalid (the returned flag
+    is False). The azimuth about T is uniform in (-phi_max, phi_max)
+    (:func:`horizon_arc`), measured from the skin normal's side of T, so that no
+    sample is spent below the skin (where the BSDF is zero). Returns (L, valid).
     """
     c_te = dr.dot(t, e)
     s_te = dr.norm(dr.cross(t, e))
@@ -220,16 +354,27 @@ def sample_cone(e, t, p, u_r, u_a, u_phi):
     # theta_L = pi - (theta_E + beta)
     c_l = s_te * s_b - c_te * c_b
     s_l = s_te * c_b + c_te * s_b
-    valid = s_l >= 0.0
-    s_phi, c_phi = dr.sincos(2.0 * math.pi * u_phi)
-    a, b = coordinate_system(t)
-    l = t * c_l + (a * c_phi + b * s_phi) * s_l
+    phi_max = horizon_arc(c_l, dr.abs(s_l), t.z)
+    valid = (s_l >= 0.0) & (phi_max > 0.0)
+    s_phi, c_phi = dr.sincos(phi_max * (2.0 * u_phi - 1.0))
+    # n: the skin normal's direction about T (any unit vector normal to T where T = N)
+    vec = type(t)
+    n = vec(-t.z * t.x, -t.z * t.y, 1.0 - t.z * t.z)
+    n2 = dr.squared_norm(n)
+    a, _ = coordinate_system(t)
+    n = dr.select(n2 > EPS * EPS, n * dr.rsqrt(dr.select(n2 > EPS * EPS, n2, 1.0)), a)
+    b = dr.cross(t, n)
+    l = t * c_l + (n * c_phi + b * s_phi) * s_l
     return l, valid
 
 
-def cone_pdf(geo, p):
-    """Solid-angle density of ``sample_cone``: cos^p(beta) / (2 pi B(p) |T x L|)."""
-    return cone_lobe(geo.cone, p) / dr.maximum(geo.s_tl, EPS)
+def cone_pdf(geo, p, t_z):
+    """Solid-angle density of ``sample_cone``: cos^p(beta) / (2 phi_max B(p) |T x L|)
+    above the skin, phi_max the cone's arc there (:func:`horizon_arc`)."""
+    phi_max = horizon_arc(geo.c_tl, geo.s_tl, t_z)
+    arc = math.pi / dr.maximum(phi_max, EPS)
+    return dr.select(phi_max > 0.0, cone_lobe(geo.cone, p) * arc, 0.0) / dr.maximum(
+        geo.s_tl, EPS)
 
 
 def coordinate_system(n):
@@ -377,10 +522,15 @@ def coat_highlight(v, p, ks_w):
 
 def multiple_scattering(e, l, p, alpha_e):
     """The light the single-scattering model loses, back as multiply scattered light:
-    (1 - E(E)) C_ms L.z / pi, with E(E) = alpha(E) (H_d + H_s(E)) + (1 - alpha(E)) S the
-    white coat's albedo, C_ms = A^2 E_b / (1 - A (1 - E_b)) the geometric series of
-    bounces of albedo A inside the coat, E_b the chance to leave after one.
-    ``alpha_e`` is alpha(E), which eval_lobes has already."""
+    (1 - E(E)) C_ms L.z / pi (:func:`multiple_scattering_albedo` times L.z / pi)."""
+    return multiple_scattering_albedo(e, p, alpha_e) * (dr.maximum(l.z, 0.0) * INV_PI)
+
+
+def multiple_scattering_albedo(e, p, alpha_e):
+    """(1 - E(E)) C_ms: the albedo of the multiple-scattering lobe, with E(E) =
+    alpha(E) (H_d + H_s(E)) + (1 - alpha(E)) S the white coat's albedo, C_ms = A^2 E_b /
+    (1 - A (1 - E_b)) the geometric series of bounces of albedo A inside the coat, E_b
+    the chance to leave after one. ``alpha_e`` is alpha(E)."""
     kd_w, ks_w = white_weights(p)
     s_skin, h_d, mean_alpha = coat_quadrature(p, kd_w)
     h_s = coat_highlight(e, p, ks_w)
@@ -392,19 +542,29 @@ def multiple_scattering(e, l, p, alpha_e):
     denom = dr.maximum(1.0 - albedo * (1.0 - leave), 1e-6)
     c_ms = albedo * albedo * leave / denom
     c_ms = dr.select(albedo >= 1.0, 1.0, c_ms)  # white: the series sums to 1 exactly
-    return c_ms * (lost * dr.maximum(l.z, 0.0) * INV_PI)
+    return c_ms * lost
 
 
 def specular_probability(e, p):
     """Probability of sampling the highlight cone rather than the cosine lobe.
 
-    Proportional to the lobes' albedo bounds: alpha(E) K_s C_p for the highlight,
-    alpha(E) K_d C_h + (1 - alpha(E)) K_skin C_s for the rest (colour means).
+    Proportional to the lobes' albedos (colour means): alpha(E) K_s C_p for the
+    highlight, alpha(E) K_d C_h + (1 - alpha(E)) K_skin C_s for the rest; with multiple
+    scattering on, each as shadowed (times H_s(E), H_d and S of the coat's quadratures
+    with unit weights) and the multiple scattering's albedo (1 - E(E)) C_ms added.
     """
     alpha_e = opacity_from(e, p.tangent, p.density, p.hair_area, p.hair_count)
     w_s = alpha_e * p.ks * dr.mean(p.specular_color)
-    w_d = alpha_e * p.kd * dr.mean(p.hair_color) \
-        + (1.0 - alpha_e) * p.kd_skin * dr.mean(p.skin_color)
+    w_d = alpha_e * p.kd * dr.mean(p.hair_color)
+    w_skin = (1.0 - alpha_e) * p.kd_skin * dr.mean(p.skin_color)
+    if getattr(p, 'multiple_scattering', False):
+        # the multiple-scattering term has the coat's quadratures at hand (the kernel
+        # computes them once): the lobes' albedos as shadowed, and its own
+        s_skin, h_d, _ = coat_quadrature(p, 1.0)
+        w_s = w_s * coat_highlight(e, p, 1.0)
+        w_d = w_d * h_d + w_skin * s_skin + dr.mean(multiple_scattering_albedo(e, p, alpha_e))
+    else:
+        w_d = w_d + w_skin
     total = w_s + w_d
     return dr.select(total > 0.0, w_s / dr.select(total > 0.0, total, 1.0), 0.0)
 
@@ -413,7 +573,7 @@ def mixture_pdf(e, l, p, p_spec):
     """Density of ``sample_mixture``: (1 - p_spec) L.z / pi + p_spec cone_pdf."""
     geo = HairGeometry(p.tangent, l, e)
     return ((1.0 - p_spec) * dr.maximum(l.z, 0.0) * INV_PI
-            + p_spec * cone_pdf(geo, p.exponent))
+            + p_spec * cone_pdf(geo, p.exponent, p.tangent.z))
 
 
 def sample_mixture(e, p, p_spec, sample1, sample2):

@@ -112,12 +112,15 @@ def hair_sigma_a(color, beta_n=0.3):
     return list((np.log(c) / d) ** 2)
 
 
-def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_strand'):
+def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_strand',
+                 normalization='goldman'):
     """The dict scene ``fur_scene`` with its fakefur shape ``shape_key`` turned into a
     Lambertian skin (kd_skin * skin_color) under explicit strands.
 
-    ``bsdf``: 'fakefur_strand' (fakefur's reference hair, for a fair comparison)
-    or 'hair' (Mitsuba's built-in hair BSDF, its absorption fitted to hair_color).
+    ``bsdf``: 'fakefur_strand' (fakefur's reference hair, for a fair comparison;
+    ``normalization`` 'fibre' for the energy-conserving fibre of multi-bounce
+    references) or 'hair' (Mitsuba's built-in hair BSDF, its absorption fitted to
+    hair_color).
     """
     scene = dict(fur_scene)
     shape = dict(scene[shape_key])
@@ -131,7 +134,7 @@ def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_
     hair = fur.get('hair_color', {'type': 'rgb', 'value': [0.637597, 0.287441, 0.177888]})
     if bsdf == 'fakefur_strand':
         strand_bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents_path),
-                       'hair_color': hair}
+                       'hair_color': hair, 'normalization': normalization}
         for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
             if k in fur:
                 strand_bsdf[k] = fur[k]

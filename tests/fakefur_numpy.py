@@ -97,6 +97,31 @@ def eval_strand(e, l, t, prm):
     return fdir[:, None] * (psi_d + psi_s)
 
 
+def longitudinal_lobe(c_te, s_te, c_tl, s_tl, v):
+    """d'Eon et al. 2011's M_v (sin theta = T.V, cos theta = |T x V|), float64, through
+    scipy's exponentially scaled I0: exp(a - b - 1/v) i0e(a) / (v (1 - exp(-2/v)))."""
+    from scipy.special import i0e
+    a, b = s_te * s_tl / v, c_te * c_tl / v
+    return i0e(a) * np.exp(a - b - 1 / v) / (v * -np.expm1(-2 / v))
+
+
+def eval_strand_fibre(e, l, t, prm):
+    """fakefur_strand's eval with normalization "fibre": f_dir (K_d C_h |T x L| / pi^2
+    + K_s C_p M_v / (2 pi)), v = 1/p (docs/MODEL.md)."""
+    t = np.asarray(t, dtype=np.float64)
+    t = t / np.linalg.norm(t)
+    fdir, _, _ = reference_hair(e, l, t, prm)
+    c_tl, c_te = _dot(t, l), _dot(t, e)
+    s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
+    s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
+    v = 1 / np.clip(prm['exponent'], 1e-4, 1e4)
+    ch, cp = np.asarray(prm['hair_color']), np.asarray(prm['specular_color'])
+    diffuse = prm['kd'] * ch[None, :] * (s_tl / math.pi ** 2)[:, None]
+    specular = prm['ks'] * cp[None, :] * (longitudinal_lobe(c_te, s_te, c_tl, s_tl, v)
+                                          / (2 * math.pi))[:, None]
+    return fdir[:, None] * (diffuse + specular)
+
+
 def comb_tangent(comb, n, lift_degrees):
     """The combed hair direction (world frame): comb projected into the plane of the
     unit normal n, normalised, lifted out of it by lift_degrees; n where the

@@ -258,6 +258,14 @@ CHI2_CASES = [
     ('world_zero_frame', {'tangent_space': 'world', 'exponent': 40.0}, (0.5, 0.0, 0.86)),
     ('n_infinite', {'hair_count': 0, 'density': 5.0, 'tangent': [-1, 2, 0.5]},
      (0.1, 0.7, 0.7)),
+    # the cone's azimuth is drawn over its arc above the skin: hair lying in the skin
+    # (half the cone below it), standing along N (the arc is all or nothing), and a
+    # cone that just clips the horizon
+    ('hair_in_skin', {'tangent': [1, 0.3, 0.0], 'exponent': 30.0, 'ks': 0.8},
+     (0.4, 0.1, 0.9)),
+    ('hair_along_n', {'tangent': [0, 0, 1], 'exponent': 25.0, 'ks': 0.8}, (0.5, 0.2, 0.84)),
+    ('cone_clips_horizon', {'tangent': [1, 0, 1.2], 'exponent': 60.0, 'ks': 0.9},
+     (-0.8, 0.1, 0.3)),
 ]
 
 
@@ -296,10 +304,49 @@ def sample_batch(bsdf, e, n, seed, ctx=None):
     return si, bs, w
 
 
-def test_sample_weight_and_pdf(variants_jit_rgb):
-    """sample()'s pdf is pdf(wo), its weight eval(wo) / pdf(wo); eval_pdf = (eval, pdf)."""
+@pytest.mark.parametrize('tangent', [[1, 0.3, 0.0], [1, 0, 0.5], [0.2, -1, 0.05]])
+def test_no_highlight_sample_is_spent_below_the_skin(variant_llvm_ad_rgb, tangent):
+    """Highlight samples land above the skin: for hair lying in the skin half its mirror
+    cone is below it, and a uniform azimuth would waste half the samples. The only
+    samples lost are offsets beta that carry the cone past T's poles
+    (theta_L = pi - theta_E - beta outside [0, pi]) or wholly below the skin (its
+    highest point, at cos(theta_L - gamma), gamma the angle of T from N, below it),
+    whose probability under cos^p is integrated here."""
+    p = 30.0
+    bsdf = mi.load_dict({'type': 'fakefur', 'tangent': tangent, 'exponent': p})
     ctx = mi.BSDFContext()
-    for config in ({}, {'exponent': 100.0, 'density': 20.0}, {'ks': 0.0}):
+    ctx.component = 1  # the highlight alone
+    e = np.array([0.3, 0.2, 0.93])
+    e /= np.linalg.norm(e)
+    n = 40000
+    _, bs, w = sample_batch(bsdf, e, n, 3, ctx)
+    pdf, wz = np.array(bs.pdf), np.array(bs.wo.z)
+    assert not np.any((pdf > 0) & (wz <= 0))
+    t = np.asarray(tangent, float) / np.linalg.norm(tangent)
+    theta_e = math.acos(np.clip(t @ e, -1, 1))
+    beta = np.linspace(-math.pi / 2, math.pi / 2, 200001)
+    dens = np.cos(beta) ** p
+    theta_l = math.pi - theta_e - beta
+    gamma = math.acos(np.clip(t[2], -1, 1))
+    lost = (theta_l < 0) | (theta_l > math.pi) | (np.cos(theta_l - gamma) <= 0)
+    expected = dens[lost].sum() / dens.sum()
+    wasted = np.mean(pdf == 0)
+    assert abs(wasted - expected) <= 4 * math.sqrt(max(expected, 1e-4) / n) + 1e-4, (
+        wasted, expected)
+    assert np.all(np.isfinite(np.array(w)))
+
+
+def test_sample_weight_and_pdf(variants_jit_rgb):
+    """sample()'s pdf is pdf(wo), its weight eval(wo) / pdf(wo); eval_pdf = (eval, pdf).
+    The highlight is sampled where it has light to give: not for K_s = 0, nor where its
+    mirror cone lies below the skin (the default tangent (1, 1, 3) seen from this E:
+    the cone about -T, 29 degrees wide, is below the horizon)."""
+    ctx = mi.BSDFContext()
+    for config, highlight in (({}, False), ({'exponent': 100.0, 'density': 20.0}, False),
+                              ({'tangent': [1, 0.2, 0.3]}, True),
+                              ({'tangent': [1, 0.2, 0.3], 'exponent': 100.0,
+                                'density': 20.0}, True),
+                              ({'ks': 0.0, 'tangent': [1, 0.2, 0.3]}, False)):
         bsdf = mi.load_dict(dict({'type': 'fakefur'}, **config))
         e = np.array([0.5, -0.2, 0.84]) / np.linalg.norm([0.5, -0.2, 0.84])
         si, bs, w = sample_batch(bsdf, e, 10000, 1)
@@ -318,7 +365,7 @@ def test_sample_weight_and_pdf(variants_jit_rgb):
         flags = np.array(bs.sampled_type)
         assert np.all(flags[glossy] == +mi.BSDFFlags.GlossyReflection)
         assert np.all(flags[~glossy] == +mi.BSDFFlags.DiffuseReflection)
-        assert (glossy.mean() > 0) == (config.get('ks', 0.5) > 0)
+        assert (glossy.mean() > 0.01) == highlight, (config, glossy.mean())
 
 
 def test_sampling_estimates_albedo(variant_llvm_ad_rgb):

@@ -8,7 +8,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from fakefur_numpy import DEFAULTS, alpha, eval_strand
+from fakefur_numpy import DEFAULTS, alpha, eval_strand, eval_strand_fibre, longitudinal_lobe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -106,8 +106,10 @@ def test_opacity_matches_geometry(strands, tmp_path, density, tangent):
             assert abs(f - expected) < 4.0 * max(se, 1e-4), (theta, phi, f, a, expected, se)
 
 
-def test_strand_bsdf_eval(variant_llvm_ad_rgb, tmp_path):
-    """fakefur_strand's eval is f_dir (psi_d + psi_s) with the strand's own tangent."""
+@pytest.mark.parametrize('normalization', ['goldman', 'fibre'])
+def test_strand_bsdf_eval(variant_llvm_ad_rgb, tmp_path, normalization):
+    """fakefur_strand's eval is f_dir (psi_d + psi_s) with the strand's own tangent
+    (goldman), or the fibre-normalised hair (fibre), against the numpy twin."""
     rng = np.random.default_rng(4)
     tangents = rng.normal(size=(5, 3))
     tangents /= np.linalg.norm(tangents, axis=1, keepdims=True)
@@ -118,7 +120,9 @@ def test_strand_bsdf_eval(variant_llvm_ad_rgb, tmp_path):
                          'kd': 0.4, 'ks': 0.6, 'exponent': 35.0, 'reflect': 0.8,
                          'transmit': 0.3,
                          'hair_color': {'type': 'rgb', 'value': [0.7, 0.4, 0.2]},
-                         'specular_color': {'type': 'rgb', 'value': [0.9, 0.9, 1.0]}})
+                         'specular_color': {'type': 'rgb', 'value': [0.9, 0.9, 1.0]},
+                         'normalization': normalization})
+    twin = eval_strand if normalization == 'goldman' else eval_strand_fibre
     n = 3000
     e = rng.normal(size=(n, 3))
     e /= np.linalg.norm(e, axis=1, keepdims=True)
@@ -130,20 +134,125 @@ def test_strand_bsdf_eval(variant_llvm_ad_rgb, tmp_path):
     si.wi = mi.Vector3f(e.T.astype(np.float32))
     si.prim_index = mi.UInt32(prim.astype(np.uint32))
     f = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(l.T.astype(np.float32)))).T
-    ref = np.concatenate([eval_strand(e[prim == k], l[prim == k], tangents[k], prm)
+    ref = np.concatenate([twin(e[prim == k], l[prim == k], tangents[k], prm)
                           for k in range(5)])
     order = np.concatenate([np.nonzero(prim == k)[0] for k in range(5)])
     tol = 1e-3 * np.abs(ref) + 1e-6 * np.abs(ref).max()
     assert np.all(np.abs(f[order] - ref) <= tol)
     pdf = np.array(bsdf.pdf(mi.BSDFContext(), si, mi.Vector3f(l.T.astype(np.float32))))
-    assert np.allclose(pdf, 1 / (4 * math.pi))
+    if normalization == 'goldman':
+        assert np.allclose(pdf, 1 / (4 * math.pi))
+        return
+    # the fibre's mixture: uniform sphere and the highlight's lobe, by their albedos
+    w_s, w_d = 0.6 * np.mean([0.9, 0.9, 1.0]), 0.4 * np.mean([0.7, 0.4, 0.2])
+    p_spec = w_s / (w_s + w_d)
+    lobe = np.concatenate([
+        longitudinal_lobe(e[prim == k] @ tangents[k],
+                          np.linalg.norm(np.cross(e[prim == k], tangents[k]), axis=1),
+                          l[prim == k] @ tangents[k],
+                          np.linalg.norm(np.cross(l[prim == k], tangents[k]), axis=1), 1 / 35)
+        for k in range(5)])
+    expect = (1 - p_spec) / (4 * math.pi) + p_spec * lobe / (2 * math.pi)
+    assert np.allclose(pdf[order], expect, rtol=1e-3, atol=1e-6 * expect.max())
 
 
-def test_strand_bsdf_chi2(variant_llvm_ad_rgb, tmp_path):
+def sphere_of_directions(t, n_theta=20001, n_phi=12):
+    """Directions on a grid of longitude theta (from the plane normal to t) and azimuth
+    phi around t, and the quadrature weights of the sphere (sum 4 pi)."""
+    t = np.asarray(t, np.float64) / np.linalg.norm(t)
+    a = np.cross(t, [1.0, 0, 0] if abs(t[0]) < 0.9 else [0, 1.0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(t, a)
+    theta = np.linspace(-math.pi / 2, math.pi / 2, n_theta)
+    w_theta = np.full(n_theta, theta[1] - theta[0]) * np.cos(theta)
+    w_theta[[0, -1]] *= 0.5
+    phi = (np.arange(n_phi) + 0.5) * 2 * math.pi / n_phi
+    th, ph = np.meshgrid(theta, phi, indexing='ij')
+    dirs = (np.sin(th)[..., None] * t + np.cos(th)[..., None] *
+            (np.cos(ph)[..., None] * a + np.sin(ph)[..., None] * b))
+    w = (w_theta[:, None] * np.full(n_phi, 2 * math.pi / n_phi)[None, :])
+    return dirs.reshape(-1, 3), w.ravel()
+
+
+@pytest.mark.parametrize('exponent', [0.0, 2.0, 20.0, 150.0, 2000.0])
+def test_fibre_hair_returns_what_reaches_it(variant_llvm_ad_rgb, tmp_path, exponent):
+    """The fibre-normalised hair scatters into the whole sphere exactly K_d C_h + K_s C_p
+    of the light, for every E (quadrature over L of the plugin's eval); with rho < 1
+    less; MODEL.md's (goldman) hair about 2 K_d C_h + K_s."""
+    rng = np.random.default_rng(int(exponent) + 1)
+    t = np.array([0.3, -0.5, 0.81])
+    np.save(tmp_path / 't.npy', t[None].astype(np.float32))
+    dirs, w = sphere_of_directions(t)
+    assert abs(w.sum() - 4 * math.pi) < 1e-6
+    colour, kd, ks = np.array([1.0, 0.6, 0.25]), 0.55, 0.45
+
+    def albedo(e, **extra):
+        bsdf = mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy'),
+                             'kd': kd, 'ks': ks, 'exponent': exponent,
+                             'hair_color': {'type': 'rgb', 'value': list(colour)},
+                             **extra})
+        n = len(dirs)
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0),
+                                 mi.Vector3f(0, 0, 1))
+        si.wi = mi.Vector3f(np.tile(e, (n, 1)).T.astype(np.float32))
+        f = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(dirs.T.astype(np.float32))))
+        return (f.T * w[:, None]).sum(axis=0)
+
+    for _ in range(3):
+        e = rng.normal(size=3)
+        e /= np.linalg.norm(e)
+        fibre = albedo(e, normalization='fibre')
+        assert np.allclose(fibre, kd * colour + ks, rtol=2e-3), (e, fibre)
+        dim = albedo(e, normalization='fibre', reflect=0.7, transmit=0.4)
+        assert np.all(dim < fibre)
+    goldman = albedo(e)  # MODEL.md's hair: its diffuse part, 2 K_d C_h, counts twice
+    assert np.all(goldman >= 2 * kd * colour) and goldman[0] > fibre[0]
+
+
+def test_a_non_absorbing_strand_coat_returns_all_light_in_a_white_furnace(strands, tmp_path):
+    """Fibre-normalised white hair (K_d + K_s = 1) over a white skin in a white
+    environment, all bounces (Russian roulette from depth 32): 1 within Monte Carlo
+    error; MODEL.md's hair (goldman) gains light, as the energy issue measured."""
+    st = strands.grow(mi.load_dict({'type': 'sphere'}), 3000.0, 0.12, 0.004, 0.002,
+                      tangent=(1, 0, 0.4), seed=5)
+    strands.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
+    means = {}
+    for normalization in ('fibre', 'goldman'):
+        scene = mi.load_dict({
+            'type': 'scene',
+            'integrator': {'type': 'path', 'max_depth': 256, 'rr_depth': 32},
+            'sensor': {'type': 'perspective', 'fov': 34,
+                       'to_world': mi.ScalarTransform4f().look_at(
+                           origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                       'film': {'type': 'hdrfilm', 'width': 24, 'height': 24,
+                                'rfilter': {'type': 'box'}}},
+            'ball': {'type': 'sphere', 'bsdf': {'type': 'diffuse', 'reflectance': 1.0}},
+            'coat': {'type': 'linearcurve', 'filename': str(tmp_path / 'c.txt'),
+                     'bsdf': {'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy'),
+                              'kd': 0.5, 'ks': 0.5, 'exponent': 20.0,
+                              'hair_color': 1.0, 'normalization': normalization}},
+            'sky': {'type': 'constant', 'radiance': 1.0}})
+        per_render = [float(np.array(mi.render(scene, spp=16, seed=k))[..., 1].mean())
+                      for k in range(8)]
+        means[normalization] = (np.mean(per_render),
+                                np.std(per_render, ddof=1) / math.sqrt(len(per_render)))
+    mean, se = means['fibre']
+    assert se < 3e-3 and abs(mean - 1.0) < 4 * se, means
+    assert means['goldman'][0] > 1.05, means
+
+
+@pytest.mark.parametrize('extra', [{}, {'normalization': 'fibre'},
+                                   {'normalization': 'fibre', 'exponent': 150.0, 'ks': 0.8},
+                                   {'normalization': 'fibre', 'exponent': 0.0},
+                                   {'normalization': 'fibre', 'kd': 0.0}],
+                         ids=['goldman', 'fibre', 'fibre-p150', 'fibre-p0', 'fibre-kd0'])
+def test_strand_bsdf_chi2(variant_llvm_ad_rgb, tmp_path, extra):
     from mitsuba.chi2 import BSDFAdapter, ChiSquareTest, SphericalDomain
     np.save(tmp_path / 't.npy', np.array([[0.3, 0.5, 0.81]], np.float32))
     sample_func, pdf_func = BSDFAdapter(
-        'fakefur_strand', {'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy')},
+        'fakefur_strand', {'type': 'fakefur_strand', 'tangents': str(tmp_path / 't.npy'),
+                           **extra},
         wi=mi.ScalarVector3f(0.48, 0.6, 0.64))
     chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_func, pdf_func=pdf_func,
                          sample_dim=3, ires=16)
@@ -159,6 +268,9 @@ def test_strand_bsdf_bad_input(variant_llvm_ad_rgb, tmp_path):
     with pytest.raises(Exception, match=r'must hold an \(N, 3\) array'):
         mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'bad.npy')})
     np.save(tmp_path / 'ok.npy', np.zeros((4, 3), np.float32))
+    with pytest.raises(Exception, match='"normalization" must be one of goldman, fibre'):
+        mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'ok.npy'),
+                      'normalization': 'energy'})
     with pytest.raises(Exception, match='"kd" must be >= 0'):
         mi.load_dict({'type': 'fakefur_strand', 'tangents': str(tmp_path / 'ok.npy'),
                       'kd': -1.0})

@@ -392,15 +392,20 @@ def make_fakefur_class(mi):
             return dr.select(front, value, 0.0)
 
         def _pdf(self, si, p, wo, enabled, active):
-            pdf = model.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
-            return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
+            # the sampling density moves the noise, not the expectation: no gradient is
+            # recorded through it (Mitsuba's AD integrators detach it too), so that
+            # sample()'s weight differentiates as eval / detach(pdf)
+            with dr.suspend_grad():
+                pdf = model.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
+                return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
 
         def _spec_prob(self, si, p, enabled):
             if not enabled[1]:
                 return mi.Float(0.0)
             if not enabled[0]:
                 return mi.Float(1.0)
-            return model.specular_probability(si.wi, p)
+            with dr.suspend_grad():  # a sampling choice: see _pdf
+                return model.specular_probability(si.wi, p)
 
         # -- BSDF interface --------------------------------------------------
 

@@ -26,6 +26,13 @@ Fake fur's reference hair on explicit strands (:monosp:`fakefur_strand`)
    - |string|
    - A ``.npy`` file of float32 (N, 3) world-space hair directions, one per curve
      segment of the shape (index = ``si.prim_index``), as ``fakefur_mi.strands`` writes.
+ * - normalization
+   - |string|
+   - ``goldman``: MODEL.md's psi exactly, the hair that fakefur's single scattering
+     shades (its integral over the sphere is about 2 K_d C_h + K_s); ``fibre``: the same
+     hair renormalised as a fibre (docs/MODEL.md): its integral over the sphere is
+     K_d C_h + K_s C_p for every direction, so multi-bounce strand renders conserve
+     energy. (Default: ``goldman``)
 
 The per-hair reflectance of ``fakefur``'s reference hair, psi = f_dir (psi_d +
 psi_s) of MODEL.md, on explicit ``linearcurve`` strands, each shaded with its
@@ -33,8 +40,11 @@ own tangent. A strand is a thin fibre: it scatters into the whole sphere with
 no cosine of the curve's normal (Kajiya-Kay's sin(T, L) plays that part) and no
 f_surface; coverage and hair-on-hair and hair-on-skin shadows then come from the
 geometry, so that a strand render differs from a ``fakefur`` one only by
-geometry versus statistics. (Mitsuba's curves do not occlude rays that start
-inside them, so a strand does not shadow itself.) Samples the sphere uniformly.
+geometry versus statistics. With ``normalization`` ``fibre`` it is the physically
+based reference for multi-bounce renders. (Mitsuba's curves do not occlude rays
+that start inside them, so a strand does not shadow itself.) ``goldman`` samples
+the sphere uniformly; ``fibre`` a mixture of the uniform sphere and its highlight's
+longitudinal lobe, drawn exactly, in proportion to the two lobes' albedos.
 
 .. tabs::
 
@@ -63,6 +73,7 @@ from .. import model
 from ..params import FakeFurError
 
 STRAND_FLOATS = ('kd', 'ks', 'exponent', 'reflect', 'transmit')
+NORMALIZATIONS = ('goldman', 'fibre')
 
 
 def make_strand_class(mi):
@@ -92,6 +103,11 @@ def make_strand_class(mi):
             if t.ndim != 2 or t.shape[1] != 3:
                 raise FakeFurError(f'fakefur_strand: tangents file "{path}" must hold an '
                                    f'(N, 3) array, got shape {t.shape}')
+            self.m_normalization = props.get('normalization', 'goldman')
+            if self.m_normalization not in NORMALIZATIONS:
+                raise FakeFurError('fakefur_strand: "normalization" must be one of '
+                                   f'{", ".join(NORMALIZATIONS)}, got '
+                                   f'"{self.m_normalization}"')
             self.m_tangents = mi.Float(t.ravel())
             self.m_count = len(t)
             self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
@@ -114,6 +130,12 @@ def make_strand_class(mi):
             geo = model.HairGeometry(t, l, e)
             fdir = model.f_dir(geo.kappa, tx['reflect'].eval_1(si, active),
                                tx['transmit'].eval_1(si, active))
+            if self.m_normalization == 'fibre':
+                diffuse, glossy = model.psi_fibre(
+                    tx['kd'].eval_1(si, active), tx['hair_color'].eval(si, active),
+                    tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active),
+                    tx['exponent'].eval_1(si, active), geo)
+                return diffuse * fdir, glossy * fdir
             diffuse = model.psi_diffuse(tx['kd'].eval_1(si, active),
                                         tx['hair_color'].eval(si, active), geo.s_tl) * fdir
             glossy = model.psi_specular(tx['ks'].eval_1(si, active),
@@ -130,26 +152,54 @@ def make_strand_class(mi):
                 value += glossy
             return dr.select(active, value, 0.0)
 
+        def _frame(self, ctx, si, active):
+            """(E, T, p, p_spec) of the fibre: E the camera side in the transport mode."""
+            tx = self.m_textures
+            t_world = dr.gather(mi.Vector3f, self.m_tangents, si.prim_index, active)
+            t = model.reference_tangent(si.to_local(t_world))
+            p = tx['exponent'].eval_1(si, active)
+            p_spec = model.fibre_specular_probability(
+                tx['kd'].eval_1(si, active), tx['hair_color'].eval(si, active),
+                tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active))
+            return t, p, p_spec
+
         def pdf(self, ctx, si, wo, active=True):
-            return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
+            if self.m_normalization != 'fibre':
+                return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
+            # the density samples the lobe about si.wi, in either transport mode
+            t, p, p_spec = self._frame(ctx, si, active)
+            geo = model.HairGeometry(t, wo, si.wi)
+            return dr.select(active, model.fibre_pdf(geo, p, p_spec), 0.0)
 
         def eval_pdf(self, ctx, si, wo, active=True):
             return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
+            sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
             bs = dr.zeros(mi.BSDFSample3f)
-            bs.wo = mi.warp.square_to_uniform_sphere(sample2)
+            if self.m_normalization == 'fibre':
+                t, p, p_spec = self._frame(ctx, si, active)
+                bs.wo, glossy = model.sample_fibre(si.wi, t, p, p_spec, sample1, sample2)
+            else:
+                bs.wo = mi.warp.square_to_uniform_sphere(sample2)
+                glossy = mi.Bool(False)
             bs.pdf = self.pdf(ctx, si, bs.wo, active)
+            active &= bs.pdf > 0
             bs.eta = 1.0
-            bs.sampled_component = mi.UInt32(0)
-            bs.sampled_type = dr.select(bs.wo.z >= 0,
-                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
-                                        mi.UInt32(+mi.BSDFFlags.DiffuseTransmission))
+            bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
+            reflect = bs.wo.z >= 0
+            bs.sampled_type = dr.select(
+                glossy,
+                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                          mi.UInt32(+mi.BSDFFlags.GlossyTransmission)),
+                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
+                          mi.UInt32(+mi.BSDFFlags.DiffuseTransmission)))
             value = self.eval(ctx, si, bs.wo, active)
-            return bs, dr.select(active, value * (4.0 * math.pi), 0.0)
+            return bs, dr.select(active, value / dr.select(active, bs.pdf, 1.0), 0.0)
 
         def to_string(self):
             return (f'FakeFurStrand[strands = {self.m_count}, '
+                    f'normalization = {self.m_normalization}, '
                     + ', '.join(f'{k} = {v}' for k, v in self.m_textures.items()) + ']')
 
     return FakeFurStrand

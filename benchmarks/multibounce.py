@@ -1,0 +1,231 @@
+"""Fake fur against physically based multi-bounce strands: floors, equal-quality time,
+memory.
+
+The cases of speed_vs_error.py (the furred sphere and the Dachshund, Figure 4's tan
+coat) and a light coat (a blonde sphere), each with strands grown once from the
+coat's parameters. Three references per case:
+
+- single scattering, as before: MODEL.md's hair on the strands (``goldman``), path
+  depth 2, against fake fur with ``multiple_scattering`` false;
+- multi-bounce, fibre: the fibre-normalised reference hair (``normalization`` fibre,
+  energy conserving), all bounces to depth 32 (Russian roulette from 16), against
+  fake fur's default (multiple scattering) at the same depth;
+- multi-bounce, Mitsuba's ``hair`` BSDF (Chiang et al. 2016, absorption from the hair
+  colour), against the same fake fur.
+
+For each: converged fake fur (256 spp) against the converged reference, mean CIEDE2000
+and relative MSE over the object and away from its silhouette (eroded by 3 pixels);
+the error of strands at 64 spp and the time fake fur needs to reach it (medians of 3
+renders), as a ratio; the time each needs at equal error at fake fur's floor; and the
+bytes of strand geometry (fake fur adds none). Writes benchmarks/results/multibounce.md
+and .png (per case: single-scattering strands, fibre strands, fake fur, Mitsuba-hair
+strands).
+
+    .venv/bin/python benchmarks/multibounce.py [--quick]
+"""
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from common import RESULTS, machine, set_up
+from speed_vs_error import (dachshund_case, errors, object_mask, sphere_case, time_to_reach,
+                            timed_render)
+
+BLONDE = (0.77, 0.62, 0.36)       # linear RGB of sRGB (228, 206, 161): a light coat
+DEPTH, RR_DEPTH = 32, 16
+LEGEND = ('columns: strands, single scattering | strands, fibre hair, multi-bounce | '
+          'fake fur (multiple scattering) | strands, Mitsuba hair, multi-bounce; rows: '
+          'sphere tan, sphere blonde, Dachshund')
+FAKE_SPP = (1, 2, 4, 8, 16, 32, 64, 128)
+STRAND_SPP = (1, 2, 4, 8, 16, 32, 64)
+
+
+def cases(mi, quick):
+    sphere = sphere_case(mi, 41700.0, res=(128, 128) if not quick else (64, 64))
+    blonde = sphere_case(mi, 41700.0, res=(128, 128) if not quick else (64, 64))
+    blonde['name'] = 'sphere, blonde coat'
+    blonde['scene']['ball']['bsdf']['hair_color'] = {'type': 'rgb', 'value': list(BLONDE)}
+    dog = dachshund_case(mi, res=(320, 160) if not quick else (160, 80))
+    sphere['name'] = 'sphere, tan coat'
+    dog['name'] = 'Dachshund, tan coat'
+    return [sphere, blonde, dog]
+
+
+def grow_once(mi, case, workdir):
+    from fakefur_mi import strands as S
+    shape = dict(case['scene'][case['key']])
+    shape.pop('bsdf')
+    c = case['coat']
+    kw = {} if case['tangent'] is None else {'tangent': case['tangent']}
+    st = S.grow(mi.load_dict(shape), case['density'], c['length'], c['rb'], c['rt'], **kw)
+    stem = os.path.join(workdir, case['key'])
+    S.write(st, stem + '_c.txt', stem + '_t.npy')
+    return st, stem + '_c.txt', stem + '_t.npy'
+
+
+def with_depth(scene, depth):
+    d = dict(scene)
+    d['integrator'] = {'type': 'path', 'max_depth': depth, 'rr_depth': RR_DEPTH}
+    return d
+
+
+def configs(case, curve, tangents):
+    from fakefur_mi import strands as S
+    fake_ss = dict(case['scene'])
+    fake_ss[case['key']] = dict(fake_ss[case['key']])
+    fake_ss[case['key']]['bsdf'] = dict(fake_ss[case['key']]['bsdf'], multiple_scattering=False)
+    fake_ms = with_depth(case['scene'], DEPTH)
+    out = [('single scattering (goldman strands, depth 2)', with_depth(fake_ss, 2),
+            with_depth(S.strand_scene(case['scene'], case['key'], curve, tangents), 2))]
+    out.append(('multi-bounce, fibre strands', fake_ms,
+                with_depth(S.strand_scene(case['scene'], case['key'], curve, tangents,
+                                          normalization='fibre'), DEPTH)))
+    out.append(('multi-bounce, Mitsuba hair', fake_ms,
+                with_depth(S.strand_scene(case['scene'], case['key'], curve, tangents,
+                                          bsdf='hair'), DEPTH)))
+    return out
+
+
+def median_render(mi, scene, spp, seed, repeats=3):
+    runs = [timed_render(mi, scene, spp, seed + k) for k in range(repeats)]
+    return runs[0][0], statistics.median(r[1] for r in runs)
+
+
+def run(mi, case, ref_spp, workdir):
+    st, curve, tangents = grow_once(mi, case, workdir)
+    mask = object_mask(mi, case['scene'], case['key'])
+    inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
+    strand_bytes = len(st) * (2 * 4 * 4 + 3 * 4)  # two control points (x, y, z, r), T
+    rows = []
+    for label, fake_dict, strand_dict in configs(case, curve, tangents):
+        fake, real = mi.load_dict(fake_dict), mi.load_dict(strand_dict)
+        for s in (fake, real):
+            timed_render(mi, s, 1, 0)  # compile
+        ref, ref_s = timed_render(mi, real, ref_spp, 10 ** 6)
+        conv, _ = timed_render(mi, fake, 256, 7)
+        floor, floor_in = errors(conv, ref, mask), errors(conv, ref, inner)
+        # error against time, both sides: medians of 3 renders per spp
+        series = {}
+        for method, scene, spps in (('fake', fake, FAKE_SPP), ('strands', real, STRAND_SPP)):
+            series[method] = []
+            for spp in spps:
+                img, t = median_render(mi, scene, spp, 100 * spp)
+                series[method].append((spp, t, errors(img, ref, mask)['ciede2000'],
+                                       errors(img, ref, inner)['ciede2000']))
+        t64, e64, e64_in = series['strands'][-1][1:]
+        reach, at_floor = {}, {}
+        for where, col, f in (('all', 2, floor['ciede2000']),
+                              ('interior', 3, floor_in['ciede2000'])):
+            # equal quality: the first fake-fur spp at the strands' 64-spp error
+            hit = next((x for x in series['fake'] if x[col] <= (e64, e64_in)[col - 2]), None)
+            if hit is not None:
+                reach[where] = (hit[0], hit[1])
+            # equal error at fake fur's floor: fake fur within 10 % of it, strands to it
+            near = next((x for x in series['fake'] if x[col] <= 1.1 * f), None)
+            t_real, extrapolated = time_to_reach([x[1] for x in series['strands']],
+                                                 [x[col] for x in series['strands']], f)
+            if near is not None:
+                at_floor[where] = (near[0], near[1], t_real, extrapolated)
+        rows.append(dict(config=label, floor=floor, floor_inner=floor_in, e64=e64,
+                         e64_in=e64_in, t64=t64, reach=reach, at_floor=at_floor,
+                         ref_s=ref_s, ref_img=ref, fake_img=conv))
+        print(f'{case["name"]}: {label}: floor {floor["ciede2000"]:.2f} '
+              f'(inner {floor_in["ciede2000"]:.2f}), strands@64 {e64:.2f}', file=sys.stderr)
+    return dict(name=case['name'], strands=len(st), bytes=strand_bytes,
+                mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows)
+
+
+def report(results, ref_spp, path):
+    lines = ['# Fake fur against multi-bounce strands', '',
+             f'{machine()}. Generated by `benchmarks/multibounce.py`. References: strands at '
+             f'{ref_spp} spp; fake fur converged at 256 spp. Multi-bounce: `path` to depth '
+             f'{DEPTH}, Russian roulette from {RR_DEPTH}. Equal quality: the strands\' mean '
+             'CIEDE2000 at 64 spp (against their reference), and the time fake fur needs to '
+             'reach it (the first spp of 1, 2, 4, ... 128 that does; medians of 3 renders).',
+             '',
+             '| case | reference | floor CIEDE2000 (interior) | floor rel. MSE | '
+             'strands @64 spp, time | CIEDE2000 @64 spp (interior) | fake fur reaches it '
+             '| fake fur reaches it, interior |',
+             '|---|---|---:|---:|---:|---:|---:|---:|']
+
+    def reached(row, where, floor):
+        if where not in row['reach']:
+            return f'no (floor {floor:.2f})'
+        spp, t = row['reach'][where]
+        return f'{spp} spp, {t:.3f} s: **{row["t64"] / t:.0f}x**'
+
+    for r in results:
+        for row in r['rows']:
+            f, fi = row['floor'], row['floor_inner']
+            lines.append(f'| {r["name"]} | {row["config"]} | {f["ciede2000"]:.2f} '
+                         f'({fi["ciede2000"]:.2f}) | {f["rel_mse"]:.4f} | {row["t64"]:.2f} s | '
+                         f'{row["e64"]:.2f} ({row["e64_in"]:.2f}) | '
+                         f'{reached(row, "all", f["ciede2000"])} | '
+                         f'{reached(row, "interior", fi["ciede2000"])} |')
+    lines += ['', 'Equal error at fake fur\'s floor: the time fake fur needs to come within 10 % '
+              'of its floor, and the time the strands need to reach that floor (log-log '
+              'interpolated over 1-64 spp, or extrapolated), as in speed_vs_error.py.', '',
+              '| case | reference | fake fur within 10 % of its floor | strands reach it | '
+              'speed-up | interior: fake fur | strands | speed-up |',
+              '|---|---|---:|---:|---:|---:|---:|---:|']
+
+    def floor_cells(row, where):
+        if where not in row['at_floor']:
+            return ['-', '-', '-']
+        spp, t, t_real, extra = row['at_floor'][where]
+        return [f'{spp} spp, {t:.3f} s', f'{t_real:.3f} s' + (' (extrap.)' if extra else ''),
+                f'**{t_real / t:.1f}x**']
+
+    for r in results:
+        for row in r['rows']:
+            lines.append(f'| {r["name"]} | {row["config"]} | ' +
+                         ' | '.join(floor_cells(row, 'all') + floor_cells(row, 'interior'))
+                         + ' |')
+    lines += ['', '| case | strands | strand geometry | fake fur | pixels (interior) |',
+              '|---|---:|---:|---:|---:|']
+    for r in results:
+        lines.append(f'| {r["name"]} | {r["strands"]:,} | {r["bytes"] / 2 ** 20:.1f} MiB | '
+                     f'0 | {r["mask_px"]:,} ({r["inner_px"]:,}) |')
+    with open(path, 'w') as fh:
+        fh.write('\n'.join(lines) + '\n')
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--quick', action='store_true', help='smaller, for a smoke run')
+    args = ap.parse_args()
+    mi = set_up('llvm_ad_rgb')
+    from fakefur_mi.images import hstack, label_image, tonemap, write_png
+    ref_spp = 128 if args.quick else 512
+    workdir = os.path.join(RESULTS, 'multibounce_strands')
+    os.makedirs(workdir, exist_ok=True)
+    results = []
+    try:
+        for case in cases(mi, args.quick):
+            results.append(run(mi, case, ref_spp, workdir))
+    finally:
+        for f in os.listdir(workdir):
+            os.remove(os.path.join(workdir, f))
+        os.rmdir(workdir)
+    out = os.path.join(RESULTS, 'multibounce' + ('_quick' if args.quick else ''))
+    report(results, ref_spp, out + '.md')
+    # per case: the fibre reference, fake fur, the single-scattering reference
+    panels = []
+    for r in results:
+        ms = r['rows'][1]
+        panels.append(hstack([tonemap(r['rows'][0]['ref_img']), tonemap(ms['ref_img']),
+                              tonemap(ms['fake_img']), tonemap(r['rows'][2]['ref_img'])]))
+    widest = max(p.shape[1] for p in panels)
+    sheet = np.concatenate([np.pad(p, ((0, 6), (0, widest - p.shape[1]), (0, 0)))
+                            for p in panels])
+    write_png(out + '.png', label_image(sheet, [LEGEND]))
+    print(open(out + '.md').read())
+
+
+if __name__ == '__main__':
+    main()
