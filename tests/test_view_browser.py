@@ -248,7 +248,8 @@ def test_the_token_origin_and_host_are_checked(server):
     code, headers = http_status(url)
     assert code == 200 and "script-src 'nonce-" in headers['Content-Security-Policy']
     assert http_status(base)[0] == 403
-    assert http_status(base + '?token=' + token[:-1] + 'x')[0] == 403
+    wrong = token[:-1] + ('y' if token[-1] != 'y' else 'z')  # one character off
+    assert http_status(base + '?token=' + wrong)[0] == 403
     assert http_status(url, {'Origin': 'http://evil.example'})[0] == 403
     assert http_status(url, {'Host': 'evil.example'})[0] == 403
 
