@@ -16,6 +16,7 @@ Saving writes only under the output folder, with names made from the scene's.
 """
 
 import asyncio
+import contextlib
 import hmac
 import importlib.resources
 import io
@@ -33,6 +34,7 @@ from .scene import SceneError, root_cause
 from .viewer import ViewError
 
 MAX_MESSAGE = 64 * 1024          # bytes a message from the page may have
+SHUTDOWN_S = 2.0                 # seconds open connections get when the viewer stops
 JPEG_QUALITY = 90
 LOOPBACK_NAMES = ('localhost', '127.0.0.1', '::1', '[::1]')
 
@@ -169,7 +171,7 @@ class ViewServer:
 
     # -- the web side ----------------------------------------------------------
 
-    def _allowed(self, request, socket=False):
+    def _allowed(self, request):
         """None if the request may be served, else why not (HTTP 403)."""
         token = request.query.get('token', '')
         if not hmac.compare_digest(token.encode(), self.token.encode()):
@@ -223,7 +225,7 @@ class ViewServer:
 
     async def _socket(self, request):
         from aiohttp import WSMsgType, web
-        problem = self._allowed(request, socket=True)
+        problem = self._allowed(request)
         if problem:
             return web.Response(status=403, text=f'fakefur view: {problem}\n')
         ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=30)
@@ -295,7 +297,7 @@ class ViewServer:
                 pass  # not the main thread: stop() ends it
         runner = web.AppRunner(self._app(), access_log=None, handle_signals=False)
         await runner.setup()
-        site = web.TCPSite(runner, self.host, self.port)
+        site = web.TCPSite(runner, self.host, self.port, shutdown_timeout=SHUTDOWN_S)
         try:
             await site.start()
         except OSError as e:
@@ -313,12 +315,15 @@ class ViewServer:
         try:
             await self.stopping.wait()
         finally:
+            # promptly, whatever the browsers do: an open page's socket is closed, and
+            # connections still open after SHUTDOWN_S are dropped
             self.halt.set()
             self.wake.set()
             for c in list(self.clients.values()):
-                await c.ws.close()
+                with contextlib.suppress(asyncio.TimeoutError, ConnectionError, RuntimeError):
+                    await asyncio.wait_for(c.ws.close(), SHUTDOWN_S)
             await runner.cleanup()
-            await self.loop.run_in_executor(None, thread.join)
+            await self.loop.run_in_executor(None, thread.join, 10.0)
 
     def stop(self):
         """Stop serving (from any thread)."""
