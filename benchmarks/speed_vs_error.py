@@ -9,11 +9,21 @@ pixels. Fake fur converges to its own image, so its error stops at a floor; the
 script reports the time fake fur needs to come within 10 % of that floor and the
 time the strands need to reach the floor, by log-log interpolation.
 
+The fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
+level-of-detail hybrid (fakefur_mi.lod: strands where hairs are resolved or in
+silhouette, fake fur for the rest of the density) are measured the same way:
+converged error over the object, away from the silhouette and in the silhouette
+band (the pixels from a layer height outside the skin's outline to a layer height
+inside it), render time, and strand memory.
+
 Two sweeps on the sphere (converged images both sides) show where fake fur stops
 being a stand-in: the coat's density (D A_h) and the camera distance (hairs per
-pixel).
+pixel), with the layer and the hybrid beside fake fur; the distance sweep also
+gives the hybrid's seam, the error in its transition band (0.05 < w < 0.95)
+against the error on either side of it.
 
-Writes benchmarks/results/speed_vs_error.md and .png, sweeps.md and .png.
+Writes benchmarks/results/speed_vs_error.md and .png, sweeps.md and .png, and
+outline.png (strands, fake fur, fake fur with the layer, hybrid).
 
     .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--variant llvm_ad_rgb]
 """
@@ -28,6 +38,7 @@ import time
 import numpy as np
 
 from common import sphere_scene
+from fakefur_mi.layer import own_key
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -35,6 +46,7 @@ OUT = os.path.join(HERE, 'results')
 sys.path.insert(0, ROOT)
 
 FIG4_HAIR = (0.637597, 0.287441, 0.177888)
+STRAND_BYTES = 2 * 4 * 4 + 3 * 4  # two control points (x, y, z, r) and a tangent
 FIG4_SKIN = (1.0, 0.467784, 0.533276)
 
 
@@ -71,6 +83,13 @@ def dachshund_case(mi, density=2740.0, res=(320, 160)):
             'density': density, 'tangent': None}
 
 
+def single(case):
+    """The case with Goldman's single scattering (multiple_scattering false): this
+    script's comparisons are against single-scattering strands (path depth 2)."""
+    case['scene'][case['key']]['bsdf']['multiple_scattering'] = False
+    return case
+
+
 def hairs_per_pixel(mi, case, scene):
     """Roots per pixel footprint, at the image centre, for a surface facing the camera."""
     sensor = scene.sensors()[0]
@@ -105,24 +124,72 @@ def grow(mi, case, workdir, seed=0):
     return st, S.strand_scene(scene, case['key'], curve, tang), time.perf_counter() - t0
 
 
-def object_mask(mi, scene_dict, key, dilate=2):
-    """Pixels whose centre sees the furred object, dilated by ``dilate`` pixels to take
-    in the coat's edge (or eroded, for ``dilate`` < 0: the interior)."""
-    d = {'type': 'scene', 'sensor': scene_dict['sensor'],
-         key: dict(scene_dict[key], bsdf={'type': 'diffuse'})}
-    s = mi.load_dict(d)
-    sensor = s.sensors()[0]
-    w, h = mi.traverse(sensor)['film.size']
+def primary_hits(mi, sensor, shape):
+    """The first hit of each pixel centre's camera ray on ``shape`` (a dict or a loaded
+    shape) alone: (surface interactions, film height, film width)."""
+    key = own_key(shape, 'shape') if not isinstance(shape, dict) else 'shape'
+    s = mi.load_dict({'type': 'scene', 'sensor': sensor, key: shape})
+    sens = s.sensors()[0]
+    w, h = mi.traverse(sens)['film.size']
     ys, xs = np.mgrid[0:h, 0:w]
     uv = mi.Point2f(((xs.ravel() + 0.5) / w).astype(np.float32),
                     ((ys.ravel() + 0.5) / h).astype(np.float32))
-    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
-    m = np.array(s.ray_intersect(ray).is_valid()).reshape(h, w)
+    ray, _ = sens.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    import drjit as dr
+    si = s.ray_intersect(ray)
+    dr.eval(si)  # before the scene goes: the trace is lazy
+    return si, h, w
+
+
+def grown(m, dilate):
+    """Mask m dilated by ``dilate`` pixels (eroded for ``dilate`` < 0)."""
     grow_, op = (dilate, np.logical_or) if dilate >= 0 else (-dilate, np.logical_and)
     for _ in range(grow_):
         m = op.reduce([m, np.roll(m, 1, 0), np.roll(m, -1, 0), np.roll(m, 1, 1),
                        np.roll(m, -1, 1)])
     return m
+
+
+def object_mask(mi, scene_dict, key, dilate=2):
+    """Pixels whose centre sees the furred object, dilated by ``dilate`` pixels to take
+    in the coat's edge (or eroded, for ``dilate`` < 0: the interior)."""
+    si, h, w = primary_hits(mi, scene_dict['sensor'],
+                            dict(scene_dict[key], bsdf={'type': 'diffuse'}))
+    return grown(np.array(si.is_valid()).reshape(h, w), dilate)
+
+
+def shape_mask(mi, sensor, shape, dilate=0):
+    """object_mask for a shape object (the layer's shell)."""
+    si, h, w = primary_hits(mi, sensor, shape)
+    return grown(np.array(si.is_valid()).reshape(h, w), dilate)
+
+
+def layer_scene(case):
+    """The case's scene with the fur layer (the coat's ``shell`` option)."""
+    d = dict(case['scene'])
+    d[case['key']] = dict(d[case['key']])
+    d[case['key']]['bsdf'] = dict(d[case['key']]['bsdf'], shell=True)
+    return d
+
+
+def silhouette_band(mi, case, layer):
+    """Pixels from a layer height outside the skin's outline (the shell's outline,
+    dilated by one pixel) to a layer height inside it (the skin eroded by that many
+    pixels, at least 2)."""
+    from fakefur_mi import lod
+    shell = next(s for s in layer.shapes() if s.id().endswith('_shell'))
+    skin = next(s for s in layer.shapes() if s.id() == case['key'])
+    cam = lod.Camera.from_dict(case['scene']['sensor'])
+    centre = 0.5 * (np.array(skin.bbox().min) + np.array(skin.bbox().max))
+    dist = float(np.dot(centre - np.array(cam.origin), np.array(cam.forward)))
+    c = case['coat']
+    t = np.asarray(case['tangent'] or (0, 0, 1), float)
+    h = c['length'] * max(t[2] / np.linalg.norm(t), 0.05) if case['tangent'] else \
+        np.linalg.norm(np.array(shell.bbox().max) - np.array(skin.bbox().max))
+    k = max(2, int(math.ceil(h / cam.pixel_size(dist))))
+    outer = shape_mask(mi, case['scene']['sensor'], shell, dilate=1)
+    inner = object_mask(mi, case['scene'], case['key'], dilate=-k)
+    return outer & ~inner, k
 
 
 def timed_render(mi, scene, spp, seed):
@@ -158,37 +225,65 @@ def time_to_reach(times, errs, target):
 
 
 def run_case(mi, case, spps, ref_spp, workdir, repeats):
+    import fakefur_mi
+    from fakefur_mi import lod
     scene_fake = mi.load_dict(case['scene'])
+    scene_layer = fakefur_mi.load_dict(layer_scene(case))
     st, strand_dict, write_s = grow(mi, case, workdir)
+    hybrid_dict, kept = lod.hybrid_scene(case['scene'], case['key'], workdir,
+                                         tangent=case['tangent'])
+    scene_hybrid = mi.load_dict(hybrid_dict)
     t0 = time.perf_counter()
     scene_real = mi.load_dict(strand_dict)
     load_s = time.perf_counter() - t0
-    mask = object_mask(mi, case['scene'], case['key'])
+    mask = object_mask(mi, case['scene'], case['key']) | shape_mask(
+        mi, case['scene']['sensor'],
+        next(s for s in scene_layer.shapes() if s.id().endswith('_shell')))
+    band, band_px = silhouette_band(mi, case, scene_layer)
     hpp = hairs_per_pixel(mi, case, scene_fake)
-    for s in (scene_fake, scene_real):  # compile the kernels
+    for s in (scene_fake, scene_layer, scene_real, scene_hybrid):  # compile the kernels
         timed_render(mi, s, 1, 0)
     ref, ref_s = timed_render(mi, scene_real, ref_spp, 10 ** 6)
     rows = []
-    for method, scene in (('fake fur', scene_fake), ('strands', scene_real)):
+    for method, scene in (('fake fur', scene_fake), ('fake fur + layer', scene_layer),
+                          ('strands', scene_real)):
         for spp in spps:
             runs = [timed_render(mi, scene, spp, 1000 * spp + k) for k in range(repeats)]
             t = float(np.median([r[1] for r in runs]))
             e = errors(runs[0][0], ref, mask)
             rows.append(dict(method=method, spp=spp, time=t, **e))
-    fake_conv, fake_conv_s = timed_render(mi, scene_fake, max(spps) * 4, 7)
-    floor = errors(fake_conv, ref, mask)
     inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
-    floor_inner = errors(fake_conv, ref, inner)
+    conv_spp = max(spps) * 4
+    floors, images = {}, {'reference': ref}
+    for method, scene, seed in (('fake fur', scene_fake, 7), ('fake fur + layer', scene_layer, 8),
+                                ('hybrid', scene_hybrid, 9)):
+        img, _ = timed_render(mi, scene, conv_spp, seed)
+        images[method] = img
+        floors[method] = dict(all=errors(img, ref, mask), inner=errors(img, ref, inner),
+                              band=errors(img, ref, band))
+    # render time at equal spp (64), medians of alternating renders
+    times = {m: [] for m in ('fake fur', 'fake fur + layer', 'hybrid', 'strands')}
+    for k in range(repeats + 2):
+        for m, scene in (('fake fur', scene_fake), ('fake fur + layer', scene_layer),
+                         ('hybrid', scene_hybrid), ('strands', scene_real)):
+            times[m].append(timed_render(mi, scene, 64, 77 + k)[1])
+    shell = next(s for s in scene_layer.shapes() if s.id().endswith('_shell'))
+    shell_bytes = (shell.vertex_count() * 4 * (3 + 3 + 2 + 1) + shell.face_count() * 12
+                   if shell.is_mesh() else 0)
     info = dict(strands=len(st), grow_s=st.seconds, write_s=write_s, load_s=load_s,
                 ref_spp=ref_spp, ref_s=ref_s, hairs_per_pixel=hpp,
-                d_ah=case['density'] * st.hair_area, fake_conv_spp=max(spps) * 4,
-                floor=floor, floor_inner=floor_inner, mask_px=int(mask.sum()),
-                inner_px=int(inner.sum()))
+                d_ah=case['density'] * st.hair_area, fake_conv_spp=conv_spp,
+                floor=floors['fake fur']['all'], floor_inner=floors['fake fur']['inner'],
+                floors=floors, mask_px=int(mask.sum()), inner_px=int(inner.sum()),
+                band_px=int(band.sum()), band_k=band_px, kept=len(kept),
+                strand_bytes=len(st) * STRAND_BYTES, hybrid_bytes=len(kept) * STRAND_BYTES,
+                shell_bytes=shell_bytes,
+                times={m: float(np.median(v)) for m, v in times.items()})
     fake = [r for r in rows if r['method'] == 'fake fur']
     real = [r for r in rows if r['method'] == 'strands']
     summary = {}
     for metric in ('ciede2000', 'rel_mse'):
-        f = floor[metric]
+        f = info['floor'][metric]
         fe = [r[metric] for r in fake]
         i = next((k for k, v in enumerate(fe) if v <= 1.1 * f), None)
         t_fake = fake[i]['time'] if i is not None else float('nan')
@@ -196,7 +291,6 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
                                              [r[metric] for r in real], f)
         summary[metric] = dict(floor=f, t_fake=t_fake, t_real=t_real,
                                extrapolated=extrapolated, ratio=t_real / t_fake)
-    images = {'reference': ref, 'fake': fake_conv}
     return rows, info, summary, images
 
 
@@ -206,28 +300,62 @@ def sweep(mi, spp_fake, spp_real, workdir, quick):
     base = 41700.0
     densities = (0.25, 1.0, 4.0) if quick else (0.2, 0.5, 1.0, 2.0, 4.0)
     for k in densities:
-        case = sphere_case(mi, base * k, res=(128, 128))
+        case = single(sphere_case(mi, base * k, res=(128, 128)))
         out.append(('density', k, sweep_point(mi, case, spp_fake, spp_real, workdir)))
     distances = (4.5, 1.6, 1.12) if quick else (4.5, 2.5, 1.6, 1.25, 1.12)
     for dist in distances:
-        case = sphere_case(mi, base, distance=dist, res=(128, 128))
+        case = single(sphere_case(mi, base, distance=dist, res=(128, 128)))
         out.append(('distance', dist, sweep_point(mi, case, spp_fake, spp_real, workdir)))
     return out
 
 
 def sweep_point(mi, case, spp_fake, spp_real, workdir):
+    import fakefur_mi
+    from fakefur_mi import lod
     scene_fake = mi.load_dict(case['scene'])
+    scene_layer = fakefur_mi.load_dict(layer_scene(case))
     st, strand_dict, _ = grow(mi, case, workdir)
+    hybrid_dict, kept = lod.hybrid_scene(case['scene'], case['key'], workdir,
+                                         tangent=case['tangent'])
     scene_real = mi.load_dict(strand_dict)
+    scene_hybrid = mi.load_dict(hybrid_dict)
     mask = object_mask(mi, case['scene'], case['key'])
+    inner_m = object_mask(mi, case['scene'], case['key'], dilate=-3)
     ref, _ = timed_render(mi, scene_real, spp_real, 3)
-    img, _ = timed_render(mi, scene_fake, spp_fake, 4)
-    e = errors(img, ref, mask)
-    inner = errors(img, ref, object_mask(mi, case['scene'], case['key'], dilate=-3))
-    e.update({f'inner_{k}': v for k, v in inner.items()})
+    e = {}
+    for name, scene, seed in (('', scene_fake, 4), ('layer_', scene_layer, 5),
+                              ('hybrid_', scene_hybrid, 6)):
+        img, _ = timed_render(mi, scene, spp_fake, seed)
+        for k, v in errors(img, ref, mask).items():
+            e[name + k] = v
+        for k, v in errors(img, ref, inner_m).items():
+            e[name + 'inner_' + k] = v
+        if name == 'hybrid_':
+            e.update(seam(mi, case, img, ref, mask))
     e.update(hairs_per_pixel=hairs_per_pixel(mi, case, scene_fake),
-             d_ah=case['density'] * st.hair_area, strands=len(st))
+             d_ah=case['density'] * st.hair_area, strands=len(st), kept=len(kept))
     return e
+
+
+def seam(mi, case, img, ref, mask):
+    """The hybrid's transition band (pixels whose first hit on the skin has
+    0.05 < w < 0.95) and its two sides: mean CIEDE2000 against the strands in each."""
+    from fakefur_mi import lod, metrics
+    si, h_, w_ = primary_hits(mi, case['scene']['sensor'],
+                              dict(case['scene'][case['key']], bsdf={'type': 'diffuse'}))
+    c = case['coat']
+    cam = lod.Camera.from_dict(case['scene']['sensor'])
+    w = np.array(lod.strand_weight(cam, si.p, si.sh_frame.n, case['density'],
+                                   0.5 * (c['rb'] + c['rt']),
+                                   margin=lod.MARGIN_LENGTHS * c['length']))
+    w = np.broadcast_to(w, (h_ * w_,)).reshape(h_, w_)
+    valid = np.array(si.is_valid()).reshape(h_, w_) & mask
+    out = {}
+    for name, m in (('seam_band', valid & (w > 0.05) & (w < 0.95)),
+                    ('seam_strands', valid & (w >= 0.95)), ('seam_fake', valid & (w <= 0.05))):
+        out[name + '_px'] = int(m.sum())
+        out[name] = metrics.ciede2000(img, ref, m) if m.sum() >= 20 else None
+    return out
 
 
 def plot(results, path):
@@ -237,7 +365,8 @@ def plot(results, path):
     fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2))
     axes = np.atleast_1d(axes)
     for ax, (name, (rows, info, summary, _)) in zip(axes, results.items()):
-        for method, style in (('fake fur', 'o-'), ('strands', 's-')):
+        for method, style in (('fake fur', 'o-'), ('fake fur + layer', '^-'),
+                              ('strands', 's-')):
             r = [x for x in rows if x['method'] == method]
             ax.loglog([x['time'] for x in r], [x['ciede2000'] for x in r], style, label=method)
             for x in r:
@@ -264,18 +393,39 @@ def plot_sweeps(points, path):
                              (axes[1], 'distance', 'hairs per pixel')):
         pts = [p for p in points if p[0] == kind]
         x = [p[2]['d_ah'] if kind == 'density' else p[2]['hairs_per_pixel'] for p in pts]
-        ax.semilogx(x, [p[2]['ciede2000'] for p in pts], 'o-', label='whole sphere')
+        ax.semilogx(x, [p[2]['ciede2000'] for p in pts], 'o-', label='fake fur, whole sphere')
         ax.semilogx(x, [p[2]['inner_ciede2000'] for p in pts], 's--',
-                    label='away from the silhouette')
-        ax.axhline(2.0, color='gray', ls='--', lw=1, label='2 CIEDE2000')
+                    label='fake fur, away from the silhouette')
+        ax.semilogx(x, [p[2]['layer_ciede2000'] for p in pts], '^-',
+                    label='fake fur + layer, whole sphere')
+        ax.semilogx(x, [p[2]['hybrid_ciede2000'] for p in pts], 'D-',
+                    label='hybrid (lod), whole sphere')
+        ax.axhline(1.0, color='gray', ls='--', lw=1, label='1 CIEDE2000')
         ax.set_xlabel(xlabel)
-        ax.set_ylabel('mean CIEDE2000, converged fake vs strands')
+        ax.set_ylabel('mean CIEDE2000, converged, vs strands')
         ax.grid(True, which='both', alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
     axes[0].set_title('sphere: coat density')
     axes[1].set_title('sphere: camera distance')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+OUTLINE_LEGEND = ('columns: strands (reference) | fake fur | fake fur + layer | hybrid; '
+                  'rows: sphere, Dachshund')
+
+
+def outline_sheet(results, path):
+    """Per case: strands, fake fur, fake fur with the layer, the hybrid."""
+    from fakefur_mi.images import hstack, label_image, tonemap, write_png
+    panels = []
+    for name, (_, _, _, imgs) in results.items():
+        panels.append(hstack([tonemap(imgs[k]) for k in ('reference', 'fake fur',
+                                                         'fake fur + layer', 'hybrid')]))
+    widest = max(p.shape[1] for p in panels)
+    sheet = np.concatenate([np.pad(p, ((0, 6), (0, widest - p.shape[1]), (0, 0)))
+                            for p in panels])
+    write_png(path, label_image(sheet, [OUTLINE_LEGEND]))
 
 
 def fmt(x, digits=4):
@@ -285,17 +435,40 @@ def fmt(x, digits=4):
 def report_sweeps(sweeps, machine, path):
     lines = ['# Where fake fur stops being a stand-in (sphere, converged images)', '',
              f'Machine: {machine}. Generated by `benchmarks/speed_vs_error.py`. Converged '
-             'fake fur (256 spp) against converged strands (512 spp); "interior": the sphere '
-             'eroded by 3 pixels, away from the silhouette, where real hairs stand out of '
-             'the skin and fake fur cannot.', '',
-             '| sweep | value | D A_h | hairs/pixel | strands | rel. MSE | CIEDE2000 | FLIP '
-             '| interior rel. MSE | interior CIEDE2000 |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             'fake fur (256 spp) against converged strands (512 spp), single scattering; '
+             '"interior": the sphere eroded by 3 pixels, away from the silhouette. '
+             '"layer": fake fur with the fur layer past the skin (the coat\'s `shell`); '
+             '"hybrid": `fakefur_mi.lod` (strands where hairs are resolved or in '
+             'silhouette, fake fur for the rest of the density); its strands as a share of '
+             'the full coat\'s (strand memory is proportional).', '',
+             '| sweep | value | D A_h | hairs/pixel | strands | CIEDE2000 fake fur | '
+             'interior | fake fur + layer | interior | hybrid | interior | hybrid strands '
+             '(memory share) |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for kind, v, e in sweeps:
         lines.append(f'| {kind} | {v:g} | {e["d_ah"]:.2f} | {e["hairs_per_pixel"]:.2f} | '
-                     f'{e["strands"]:,} | {fmt(e["rel_mse"])} | {fmt(e["ciede2000"])} | '
-                     f'{fmt(e["flip"])} | {fmt(e["inner_rel_mse"])} | '
-                     f'{fmt(e["inner_ciede2000"])} |')
+                     f'{e["strands"]:,} | {fmt(e["ciede2000"])} | {fmt(e["inner_ciede2000"])} | '
+                     f'{fmt(e["layer_ciede2000"])} | {fmt(e["layer_inner_ciede2000"])} | '
+                     f'{fmt(e["hybrid_ciede2000"])} | {fmt(e["hybrid_inner_ciede2000"])} | '
+                     f'{e["kept"]:,} ({e["kept"] / e["strands"]:.1%}) |')
+    lines += ['', 'The hybrid\'s seam (distance sweep): mean CIEDE2000 against the strands in '
+              'its transition band (0.05 < w < 0.95 at the pixel\'s first skin point) and on '
+              'either side of it; pixels in each.', '',
+              '| distance | hairs/pixel | transition band | strands side (w >= 0.95) | '
+              'fake fur side (w <= 0.05) | step (band - mean of sides) |',
+              '|---:|---:|---:|---:|---:|---:|']
+    for kind, v, e in sweeps:
+        if kind != 'distance':
+            continue
+        sides = [x for x in (e['seam_strands'], e['seam_fake']) if x is not None]
+        step = (e['seam_band'] - sum(sides) / len(sides)) if e['seam_band'] is not None \
+            and sides else None
+        cell = lambda x, n: '-' if x is None else f'{x:.2f} ({n:,} px)'  # noqa: E731
+        lines.append(f'| {v:g} | {e["hairs_per_pixel"]:.2f} | '
+                     f'{cell(e["seam_band"], e["seam_band_px"])} | '
+                     f'{cell(e["seam_strands"], e["seam_strands_px"])} | '
+                     f'{cell(e["seam_fake"], e["seam_fake_px"])} | '
+                     f'{"-" if step is None else f"{step:+.2f}"} |')
     with open(path, 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
 
@@ -327,6 +500,27 @@ def report(results, machine, path):
                          f'strands reach that floor in {s["t_real"]:.3f} s'
                          f'{" (extrapolated)" if s["extrapolated"] else ""}: '
                          f'**{s["ratio"]:.0f}x**.')
+        t = info['times']
+        lines += ['', f'The outline ({info["fake_conv_spp"]} spp, converged): mean CIEDE2000 '
+                  f'over the object ({info["mask_px"]:,} px, the layer\'s outline included), '
+                  f'away from the silhouette ({info["inner_px"]:,} px) and in the silhouette '
+                  f'band ({info["band_px"]:,} px: a layer height, {info["band_k"]} px, '
+                  'either side of the skin\'s outline); render time at 64 spp (medians of '
+                  f'{len(t)} alternating renders, one process); strand geometry.', '',
+                  '| method | CIEDE2000 | interior | silhouette band | time @64 spp | '
+                  'vs fake fur | strand geometry |',
+                  '|---|---:|---:|---:|---:|---:|---:|']
+        mem = {'fake fur': 0, 'fake fur + layer': info['shell_bytes'],
+               'hybrid': info['hybrid_bytes'], 'strands': info['strand_bytes']}
+        for m in ('fake fur', 'fake fur + layer', 'hybrid'):
+            fl = info['floors'][m]
+            lines.append(f'| {m} | {fl["all"]["ciede2000"]:.2f} | {fl["inner"]["ciede2000"]:.2f} | '
+                         f'{fl["band"]["ciede2000"]:.2f} | {t[m]:.3f} s | '
+                         f'{t[m] / t["fake fur"]:.2f}x | {mem[m] / 2 ** 20:.1f} MiB'
+                         + (' (shell mesh)' if m == 'fake fur + layer' else '') + ' |')
+        lines.append(f'| strands (reference) | - | - | - | {t["strands"]:.3f} s | '
+                     f'{t["strands"] / t["fake fur"]:.2f}x | '
+                     f'{mem["strands"] / 2 ** 20:.1f} MiB |')
         lines.append('')
     with open(path, 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
@@ -350,15 +544,17 @@ def main():
     machine = (f'{platform.machine()} {os.cpu_count()} cores, {platform.system()}, '
                f'Mitsuba {mi.__version__} {variant}')
     if not args.sweeps_only:
-        cases = {'sphere': sphere_case(mi, 41700.0), 'dachshund': dachshund_case(mi)}
+        cases = {'sphere': single(sphere_case(mi, 41700.0)),
+                 'dachshund': single(dachshund_case(mi))}
         results = {}
         for name, case in cases.items():
             print(f'{name}: ...', file=sys.stderr)
             results[name] = run_case(mi, case, spps, ref_spp, workdir, repeats=3)
             imgs = results[name][3]
             write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
-            write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake']))
+            write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake fur']))
         plot(results, os.path.join(OUT, 'speed_vs_error.png'))
+        outline_sheet(results, os.path.join(OUT, 'outline.png'))
         report(results, machine, os.path.join(OUT, 'speed_vs_error.md'))
         print(open(os.path.join(OUT, 'speed_vs_error.md')).read())
     points = sweep(mi, 256, 256 if args.quick else 512, workdir, args.quick)

@@ -595,3 +595,130 @@ def square_to_cosine_hemisphere(u):
     r = dr.sqrt(u.x)
     s, c = dr.sincos(2.0 * math.pi * u.y)
     return r * c, r * s, dr.sqrt(dr.maximum(1.0 - u.x, 0.0))
+
+
+# -- the fur layer past the skin (docs/MODEL.md, "The fur layer") ----------------
+
+# Hair that lies in the skin makes a layer l T_z thin and dense; below this T_z the
+# layer keeps the height l LAYER_TZ_MIN (and the same crossing count).
+LAYER_TZ_MIN = 0.05
+
+
+def layer_height(length, t_z):
+    """h = l max(T_z, z_min): the height of the layer that straight hairs of length l
+    along T fill, standing on the skin."""
+    return length * dr.maximum(t_z, LAYER_TZ_MIN)
+
+
+def layer_extinction(w, t, density, area, length):
+    """sigma(w) = D A_h |w x T| / h: the expected number of hairs a straight path
+    along w meets per unit length in the layer (D/h roots per unit volume, each
+    showing A_h |w x T| to the path). Crossing the layer, sigma h / w.z = x(w), the
+    coverage of MODEL.md. ``t`` unit; ``w`` and ``t`` in the same frame."""
+    return density * area * dr.norm(dr.cross(w, t)) / layer_height(length, t.z)
+
+
+def layer_taper(radius_base, radius_tip, z):
+    """w(z) / w_mean for a hair tapering linearly from r_b at the root to r_t at the
+    tip, at the fraction z = height / h of the layer: the share of the mean side-on
+    width A_h / l that the hairs show there."""
+    mean = 0.5 * (radius_base + radius_tip)
+    ok = mean > 0.0
+    return dr.select(ok, (radius_base + (radius_tip - radius_base) * z)
+                     / dr.select(ok, mean, 1.0), 1.0)
+
+
+def layer_spread(spread, z):
+    """1 / (1 + (S - 1) z): how the hairs thin out with the height fraction z over a
+    curved skin, S the ratio of the layer's top area to the skin's under it (1 on flat
+    skin; (1 + h/R)^2 over a sphere of radius R)."""
+    return 1.0 / dr.maximum(1.0 + (spread - 1.0) * z, 1e-3)
+
+
+def rotate(v, k, angle):
+    """v turned by ``angle`` about the unit axis k (Rodrigues)."""
+    s, c = dr.sincos(angle)
+    return v * c + dr.cross(k, v) * s + k * (dr.dot(k, v) * (1.0 - c))
+
+
+# Gauss-Legendre nodes and weights on [0, 1] for the chord's optical depth
+LAYER_NODES = ((0.0694318442029737, 0.1739274225687269),
+               (0.3300094782075719, 0.3260725774312731),
+               (0.6699905217924281, 0.3260725774312731),
+               (0.9305681557970263, 0.1739274225687269))
+
+
+class LayerEnd:
+    """The layer at one end of a chord: world-space tangent t and normal n, density,
+    hair_area, length, radius_base, radius_tip, spread (S)."""
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def layer_depth(d, a, b, distance):
+    """Optical depth of the straight chord of length ``distance`` along d (world, unit)
+    from the layer's top at end ``a`` to its top at end ``b`` (LayerEnd's), by
+    4-point Gauss-Legendre. Between the ends the frame turns about n_a x n_b, as over
+    a sphere or a cylinder: the normal and each end's tangent are carried by that
+    turn, and the chord dips below the top as a chord of a circle of the turn's
+    curvature; density, hair area, length, radii and S are interpolated."""
+    axis = dr.cross(a.n, b.n)
+    a2 = dr.squared_norm(axis)
+    turning = a2 > EPS * EPS
+    k = axis * dr.rsqrt(dr.select(turning, a2, 1.0))
+    turn = dr.safe_acos(dr.clip(dr.dot(a.n, b.n), -1.0, 1.0))
+    # the circle through both ends with the normal's turn: radius rho
+    rho = distance / (2.0 * dr.maximum(dr.sin(0.5 * turn), 1e-6))
+    tau = dr.zeros(type(distance))
+    for f, w in LAYER_NODES:
+        g = 1.0 - f
+        n = dr.normalize(rotate(a.n, k, f * turn) * g + rotate(b.n, k, -g * turn) * f)
+        t = rotate(a.t, k, f * turn) * g + rotate(b.t, k, -g * turn) * f
+        n = dr.select(turning, n, dr.normalize(a.n * g + b.n * f))
+        t = dr.select(turning, t, a.t * g + b.t * f)
+        # the hair's elevation interpolated, its azimuth about n from the blend
+        t_z = dr.clip(dr.dot(a.t, a.n) * g + dr.dot(b.t, b.n) * f, -1.0, 1.0)
+        tan = t - n * dr.dot(t, n)
+        tan2 = dr.squared_norm(tan)
+        t = dr.select(tan2 > EPS * EPS,
+                      n * t_z + tan * (dr.sqrt(1.0 - t_z * t_z)
+                                       * dr.rsqrt(dr.select(tan2 > EPS * EPS, tan2, 1.0))),
+                      n * dr.sign(t_z))
+        length = a.length * g + b.length * f
+        h = layer_height(length, dr.dot(t, n))
+        c = distance * distance * f * g
+        depth = c / (rho + dr.sqrt(dr.maximum(rho * rho - c, 0.0)))  # below the top
+        z = dr.clip(1.0 - depth / h, 0.0, 1.0)
+        sigma = ((a.density * g + b.density * f) * (a.hair_area * g + b.hair_area * f)
+                 * dr.norm(dr.cross(d, t)) / h
+                 * layer_taper(a.radius_base * g + b.radius_base * f,
+                               a.radius_tip * g + b.radius_tip * f, z)
+                 * layer_spread(a.spread * g + b.spread * f, z))
+        tau += w * sigma
+    return tau * distance
+
+
+def hair_lobes(p, t, e, l, fibre):
+    """(diffuse, glossy) of one reference hair as a fibre (no cosine: the part of a
+    phase function), f_dir included: MODEL.md's psi (``fibre`` False) or the
+    fibre-normalised hair (True). ``p`` holds kd, ks, exponent, reflect, transmit,
+    hair_color, specular_color."""
+    geo = HairGeometry(t, l, e)
+    fdir = f_dir(geo.kappa, p.reflect, p.transmit)
+    if fibre:
+        diffuse, glossy = psi_fibre(p.kd, p.hair_color, p.ks, p.specular_color,
+                                    p.exponent, geo)
+    else:
+        diffuse = psi_diffuse(p.kd, p.hair_color, geo.s_tl)
+        glossy = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent)
+    return diffuse * fdir, glossy * fdir
+
+
+def layer_hair_shade(l, p):
+    """f_surf(L.z): the hair met on a chord past the skin, darkened where the skin turns
+    from L, as the coat's reference hair is (MODEL.md step 2c). Not the hair-on-hair
+    shadow 1 - s alpha(L), which is the shadow of a hair deep in the coat: the hairs
+    that a chord past the skin meets stand near the top of the layer, and shadow rays
+    leave from the top (docs/MODEL.md, "The fur layer past the skin")."""
+    return f_surface(l.z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)

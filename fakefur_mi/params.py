@@ -79,13 +79,15 @@ def default_text(name):
         return DEFAULT_TANGENT_SPACE
     if name == 'multiple_scattering':
         return 'true' if DEFAULT_MULTIPLE_SCATTERING else 'false'
+    if name == 'shell':
+        return 'false'
     d = FLOAT_PARAMS[name].default
     return 'none' if d is None else f'{d:g}'
 
 
 ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent',
                                                           'tangent_space',
-                                                          'multiple_scattering')
+                                                          'multiple_scattering', 'shell')
 
 
 class FakeFurError(ValueError):

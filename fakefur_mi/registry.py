@@ -7,9 +7,13 @@ class, built when that variant becomes active.
 import mitsuba as mi
 
 from .bsdfs.fakefur import make_fakefur_class
+from .bsdfs.shell import make_shell_class
 from .bsdfs.strand import make_strand_class
+from .lod import make_lod_texture_class
 
-PLUGINS = {'fakefur': make_fakefur_class, 'fakefur_strand': make_strand_class}
+PLUGINS = {'fakefur': make_fakefur_class, 'fakefur_strand': make_strand_class,
+           'fakefur_shell': make_shell_class}
+TEXTURES = {'fakefur_lod': make_lod_texture_class}
 
 _callback_installed = False
 _classes = {}
@@ -33,6 +37,11 @@ def register_variant():
             _classes[(variant, name)] = make(mi)
         cls = _classes[(variant, name)]
         mi.register_bsdf(name, lambda props, cls=cls: cls(props))
+    for name, make in TEXTURES.items():
+        if (variant, name) not in _classes:
+            _classes[(variant, name)] = make(mi)
+        cls = _classes[(variant, name)]
+        mi.register_texture(name, lambda props, cls=cls: cls(props))
 
 
 def _on_variant_change(old, new):
@@ -53,6 +62,6 @@ def register():
 
 
 def fakefur_class(name='fakefur'):
-    """The class of plugin ``name`` (fakefur, fakefur_strand) in the active variant."""
+    """The class of plugin ``name`` (fakefur, fakefur_strand, fakefur_shell) in the active variant."""
     register_variant()
     return _classes[(mi.variant(), name)]

@@ -159,13 +159,17 @@ def load_scene(path, defines=None):
     defines = defines or {}
     if not os.path.isfile(path):
         raise SceneError(f'scene file "{path}" does not exist')
+    from . import layer
+    from .params import FakeFurError
     try:
         if path.endswith('.py'):
-            scene = mi.load_dict(run_scene_script(path, defines))
+            scene = layer.load_dict(run_scene_script(path, defines))
         else:
-            scene = mi.load_file(path, **defines)
+            scene = layer.load_file(path, **defines)
     except SceneError:
         raise
+    except FakeFurError as e:  # the fur layer's
+        raise SceneError(f'"{path}": {str(e).removeprefix("fakefur: ")}') from None
     except Exception as e:  # Mitsuba's parser and plugin errors
         raise SceneError(f'cannot load "{path}": {mitsuba_message(e)}') from None
     try:

@@ -7,7 +7,9 @@ at its root (the mesh attribute ``vertex_hair``, world space, or one constant
 direction in the mesh's local shading frame) for ``length``. ``write`` stores
 them as a Mitsuba ``linearcurve`` file and their directions as a ``.npy`` file
 for the ``fakefur_strand`` BSDF; ``strand_scene`` turns a fakefur dict scene
-into the same scene with strands over a Lambertian skin.
+into the same scene with strands over a Lambertian skin. ``hybrid_scene``
+(fakefur_mi.lod) is the level-of-detail mode: for the scene's camera, strands only
+where hairs are resolved or in silhouette, fake fur for the rest of the density.
 """
 
 import math
@@ -16,6 +18,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from .lod import hybrid_scene  # noqa: F401  (the level-of-detail mode)
 
 BATCH = 1 << 21  # roots per Mitsuba call: bounds the JIT's memory
 FAR = 30.0  # coverage rays start this far out: above the tallest hair even at 85 degrees
@@ -29,6 +33,7 @@ class Strands:
     radius_base: float
     radius_tip: float
     seconds: float = 0.0   # time taken to grow them
+    normals: np.ndarray = None  # (N, 3) float32, the skin's shading normals at the roots
 
     def __len__(self):
         return len(self.roots)
@@ -64,7 +69,7 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
     rng = np.random.default_rng(seed)
     n = strand_count(float(dr.slice(mesh.surface_area())), density, rng)
     scene = mi.load_dict({'type': 'scene', 'skin': mesh})
-    roots, tangents = [], []
+    roots, tangents, normals = [], [], []
     for start in range(0, n, BATCH):
         m = min(BATCH, n - start)
         u = rng.random((2, m), dtype=np.float32)
@@ -82,10 +87,12 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
         ok = np.array(si.is_valid())  # a root whose normal misses the shape is dropped
         roots.append(np.array(si.p, dtype=np.float32).T[ok])
         tangents.append(np.array(t, dtype=np.float32).T[ok])
+        normals.append(np.array(si.sh_frame.n, dtype=np.float32).T[ok])
     roots = np.concatenate(roots) if roots else np.zeros((0, 3), np.float32)
     tangents = np.concatenate(tangents) if tangents else np.zeros((0, 3), np.float32)
+    normals = np.concatenate(normals) if normals else np.zeros((0, 3), np.float32)
     return Strands(roots, tangents, float(length), float(radius_base), float(radius_tip),
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, normals)
 
 
 def write(strands, curve_path, tangents_path):

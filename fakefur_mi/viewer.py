@@ -24,6 +24,7 @@ import numpy as np
 
 from . import xmlscene
 from .images import atomic_outputs, tonemap, write_exr, write_png
+from .layer import with_layer
 from .params import (COLOR_PARAMS, FLOAT_PARAMS, TANGENT_SPACES, DEFAULT_MULTIPLE_SCATTERING,
                      DEFAULT_TANGENT_SPACE, FakeFurError, check_hair_count, check_range,
                      srgb8_to_linear)
@@ -190,6 +191,10 @@ class View:
             scene = mi.load_string(text, **self.defines)
         except Exception as e:
             raise ViewError(f'cannot load "{self.path}": {mitsuba_message(e)}') from None
+        try:  # the fur layer of coats with "shell" (its height follows the length at load)
+            scene = with_layer(scene)
+        except FakeFurError as e:
+            raise ViewError(f'"{self.path}": {str(e).removeprefix("fakefur: ")}') from None
         try:
             check_scene(scene)
         except SceneError as e:

@@ -243,3 +243,25 @@ def test_view_command_refuses_bad_input_in_one_line(args, words, capsys, tmp_pat
     for w in words:
         assert w in err[0], err[0]
     assert not (tmp_path / 'saved').exists()
+
+
+def test_a_coat_with_the_fur_layer_views_with_it(variant_llvm_ad_rgb, tmp_path):
+    """A scene whose coat has "shell" gets its layer in the view, and the coat's
+    density control drives it (the layer reads the coat's textures): more hair at
+    the outline darkens the bright sky behind it."""
+    from fakefur_mi.viewer import View
+    from test_layer import XML as LAYER_XML
+    path = tmp_path / 'ball.xml'
+    path.write_text(LAYER_XML)
+    v = View(str(path), res=(32, 32), spp=2)
+    assert sorted(s.id() for s in v.scene.shapes()) == ['ball', 'ball_shell']
+    ys, xs = np.mgrid[0:32, 0:32]
+    rad = np.hypot(xs + 0.5 - 16, ys + 0.5 - 16) / 16
+    ring = (rad > 0.86) & (rad < 0.91)
+    means = []
+    for density in (41700.0, 4170.0):
+        v.set({'ball.bsdf.density': density})
+        for _ in range(16):
+            v.render_frame()
+        means.append(v.image()[ring].mean())
+    assert means[1] > means[0] + 0.02

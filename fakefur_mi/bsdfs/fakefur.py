@@ -68,6 +68,14 @@ Fake fur (:monosp:`fakefur`)
    - Energy conservation: the light that single scattering loses to shadowing comes
      back as multiply scattered light, coloured by the bounces (docs/MODEL.md);
      ``false`` is Goldman's single-scattering model exactly. (Default: true)
+ * - shell
+   - |bool|
+   - The fur layer past the skin: the loaders (``fakefur_mi.load_file``,
+     ``fakefur_mi.load_dict``, the ``fakefur`` command) grow an offset shell of the
+     hairs' height over the shape, where rays that pass the skin meet hairs
+     (``fakefur_shell``; needs ``length``; ``path``/``prb`` become
+     ``volpath``/``prbvolpath``). Mitsuba's own loaders cannot add a shape: there it
+     does nothing. (Default: false)
  * - shadow
    - |float| or |texture|
    - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
@@ -263,6 +271,8 @@ def make_fakefur_class(mi):
 
             self.m_multiple_scattering = bool(props.get('multiple_scattering',
                                                         DEFAULT_MULTIPLE_SCATTERING))
+            # the fur layer past the skin: grown by the loaders (fakefur_mi.layer)
+            self.m_shell = bool(props.get('shell', False))
             self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
             check_tangent_space(self.m_tangent_space)
             if 'lift' in props and self.m_tangent_space != 'comb':
@@ -342,8 +352,9 @@ def make_fakefur_class(mi):
             if self.m_tangent is not None and ('tangent' in keys or not keys):
                 dr.make_opaque(self.m_tangent)
 
-        def _params(self, si, active):
-            """The textures' values at si (a namespace that model.eval_lobes reads)."""
+        def fur_params(self, si, active):
+            """The textures' values at si (a namespace that model.eval_lobes reads);
+            the fur layer (fakefur_shell) reads its hair here too."""
             tx = self.m_textures
             p = model.FurParams()
             p.hair_color = tx['hair_color'].eval(si, active)
@@ -361,14 +372,28 @@ def make_fakefur_class(mi):
                 p.hair_area = tx['hair_area'].eval_1(si, active)
             p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
             p.multiple_scattering = self.m_multiple_scattering
+            p.tangent = self._tangent(si, active)
+            return p
+
+        def layer_params(self, si, active):
+            """What the fur layer needs at si: density, hair_area, tangent."""
+            tx = self.m_textures
+            p = model.FurParams()
+            p.density = tx['density'].eval_1(si, active)
+            p.hair_area = model.hair_area(tx['length'].eval_1(si, active),
+                                          tx['radius_base'].eval_1(si, active),
+                                          tx['radius_tip'].eval_1(si, active))
+            p.tangent = self._tangent(si, active)
+            return p
+
+        def _tangent(self, si, active):
             t = self.m_tangent if self.m_tangent_tex is None else \
                 mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
             if self.m_tangent_space == 'world':
                 t = si.to_local(t)
             elif self.m_tangent_space == 'comb':
-                t = model.comb_tangent(si.to_local(t), tx['lift'].eval_1(si, active))
-            p.tangent = model.reference_tangent(t)
-            return p
+                t = model.comb_tangent(si.to_local(t), self.m_textures['lift'].eval_1(si, active))
+            return model.reference_tangent(t)
 
         def _enabled(self, ctx):
             return (ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0),
@@ -414,7 +439,7 @@ def make_fakefur_class(mi):
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return dr.zeros(mi.UnpolarizedSpectrum)
-            p = self._params(si, active)
+            p = self.fur_params(si, active)
             return self._value(ctx, si, p, wo, enabled, active)
 
         def pdf(self, ctx, si, wo, active=True):
@@ -422,7 +447,7 @@ def make_fakefur_class(mi):
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return mi.Float(0.0)
-            p = self._params(si, active)
+            p = self.fur_params(si, active)
             return self._pdf(si, p, wo, enabled, active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
@@ -430,7 +455,7 @@ def make_fakefur_class(mi):
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
-            p = self._params(si, active)
+            p = self.fur_params(si, active)
             return (self._value(ctx, si, p, wo, enabled, active),
                     self._pdf(si, p, wo, enabled, active))
 
@@ -440,13 +465,13 @@ def make_fakefur_class(mi):
             enabled = self._enabled(ctx)
             if not (enabled[0] or enabled[1]):
                 return bs, dr.zeros(mi.UnpolarizedSpectrum)
-            p = self._params(si, active)
+            p = self.fur_params(si, active)
             p_spec = self._spec_prob(si, p, enabled)
             wo, glossy, valid = model.sample_mixture(si.wi, p, p_spec, sample1, sample2)
-            active &= valid & (si.wi.z > 0) & (wo.z > 0)
+            active = active & valid & (si.wi.z > 0) & (wo.z > 0)  # not in place
             value = self._value(ctx, si, p, wo, enabled, active)
             pdf = self._pdf(si, p, wo, enabled, active)
-            active &= pdf > 0
+            active = active & (pdf > 0)
             bs.wo = wo
             bs.pdf = dr.select(active, pdf, 0.0)
             bs.eta = 1.0
@@ -462,6 +487,7 @@ def make_fakefur_class(mi):
             tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
             lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
                       f'  multiple_scattering = {self.m_multiple_scattering}',
+                      f'  shell = {self.m_shell}',
                       f'  hair_count = {self.m_hair_count}']
             return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
 

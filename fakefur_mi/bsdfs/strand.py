@@ -127,21 +127,12 @@ def make_strand_class(mi):
             e, l = si.wi, wo
             if ctx.mode == mi.TransportMode.Importance:
                 e, l = l, e
-            geo = model.HairGeometry(t, l, e)
-            fdir = model.f_dir(geo.kappa, tx['reflect'].eval_1(si, active),
-                               tx['transmit'].eval_1(si, active))
-            if self.m_normalization == 'fibre':
-                diffuse, glossy = model.psi_fibre(
-                    tx['kd'].eval_1(si, active), tx['hair_color'].eval(si, active),
-                    tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active),
-                    tx['exponent'].eval_1(si, active), geo)
-                return diffuse * fdir, glossy * fdir
-            diffuse = model.psi_diffuse(tx['kd'].eval_1(si, active),
-                                        tx['hair_color'].eval(si, active), geo.s_tl) * fdir
-            glossy = model.psi_specular(tx['ks'].eval_1(si, active),
-                                        tx['specular_color'].eval(si, active), geo.cone,
-                                        tx['exponent'].eval_1(si, active)) * fdir
-            return diffuse, glossy
+            p = model.FurParams()
+            for name in STRAND_FLOATS:
+                setattr(p, name, tx[name].eval_1(si, active))
+            p.hair_color = tx['hair_color'].eval(si, active)
+            p.specular_color = tx['specular_color'].eval(si, active)
+            return model.hair_lobes(p, t, e, l, self.m_normalization == 'fibre')
 
         def eval(self, ctx, si, wo, active=True):
             diffuse, glossy = self._lobes(ctx, si, wo, active)
@@ -184,7 +175,7 @@ def make_strand_class(mi):
                 bs.wo = mi.warp.square_to_uniform_sphere(sample2)
                 glossy = mi.Bool(False)
             bs.pdf = self.pdf(ctx, si, bs.wo, active)
-            active &= bs.pdf > 0
+            active = active & (bs.pdf > 0)  # not in place
             bs.eta = 1.0
             bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
             reflect = bs.wo.z >= 0

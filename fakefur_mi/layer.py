@@ -1,0 +1,383 @@
+"""The fur layer past the skin: offset shells over the coats that ask for one.
+
+A ``fakefur`` coat with ``shell`` true gets a shell at the height its hairs reach,
+h = l max(T.N, 0.05), with the ``fakefur_shell`` BSDF (fakefur_mi/bsdfs/shell.py):
+rays that pass the skin inside the layer meet hairs with the probability that the
+fibre layer gives them, and rays that reach the skin see the coat exactly as
+before. :func:`with_layer` takes a loaded scene and returns it with the shells
+(the same objects, a new ``mi.Scene``); :func:`load_file` and :func:`load_dict`
+are Mitsuba's loaders followed by it. Shells grow over triangle meshes (offset
+along the vertex normals, per-vertex height; UVs and mesh attributes copied, so
+that the coat's textures read the same values), spheres and cylinders (one
+height).
+
+The layer's shadow rays must pass the shell's null transmission, which Mitsuba's
+``path`` and ``prb`` integrators do not do: they become ``volpath`` and
+``prbvolpath`` with the same ``max_depth`` and ``rr_depth`` (no other setting is
+carried: give ``volpath`` yourself to keep one). Any other integrator is refused.
+"""
+
+import re
+
+import numpy as np
+
+from .model import LAYER_TZ_MIN
+from .params import FakeFurError
+
+VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
+              'PRBVolpathIntegrator'}
+SWAP = {'PathIntegrator': 'volpath', 'PRBIntegrator': 'prbvolpath'}
+HEIGHT_SPREAD = 1e-3   # relative spread of h that one sphere or cylinder may carry
+ANALYTIC_SAMPLES = 1024
+SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells
+
+
+def coated(scene):
+    """(shape, coat) for every shape whose fakefur coat asks for the layer."""
+    return [(s, s.bsdf()) for s in scene.shapes() if getattr(s.bsdf(), 'm_shell', False)]
+
+
+def own_key(shape, fallback):
+    """The key to put a loaded shape under in another scene dict: Mitsuba renames an
+    object to its key, so its own id where it has one."""
+    return shape.id() or fallback
+
+
+def scalar(mi):
+    """True in Mitsuba's scalar variants, where the functions here go point by point."""
+    return mi.Float is float
+
+
+def _skin_points(mi, shape, points, normals):
+    """Surface interactions on ``shape`` under ``points`` (N, 3) along -``normals``
+    (a list of them in scalar variants)."""
+    import drjit as dr
+    scene = mi.load_dict({'type': 'scene', own_key(shape, 'skin'): shape})
+    lo, hi = np.array(shape.bbox().min), np.array(shape.bbox().max)
+    eps = 1e-4 * float(np.linalg.norm(hi - lo))
+    o = (points + eps * normals).astype(np.float32)
+    if scalar(mi):
+        return [scene.ray_intersect(mi.Ray3f([float(c) for c in p],
+                                             [float(-c) for c in n]))
+                for p, n in zip(o, normals)]
+    ray = mi.Ray3f(mi.Point3f(o.T), mi.Vector3f((-normals).astype(np.float32).T))
+    si = scene.ray_intersect(ray)
+    dr.eval(si)
+    return si
+
+
+def _vertex_interactions(mi, mesh, faces, normals):
+    """Surface interactions at each vertex of ``mesh`` itself (on one face around it)."""
+    import drjit as dr
+    nv = len(normals)
+    face = np.zeros(nv, np.uint32)
+    corner = np.zeros(nv, np.int64)
+    for k in range(3):  # any face around the vertex (the last one written)
+        face[faces[:, k]] = np.arange(len(faces), dtype=np.uint32)
+        corner[faces[:, k]] = k
+    uv = np.zeros((2, nv), np.float32)
+    uv[0, corner == 1] = 1.0
+    uv[1, corner == 2] = 1.0
+    p = np.array(mi.traverse(mesh)['vertex_positions'], np.float64).reshape(-1, 3)
+    if scalar(mi):
+        out = []
+        for i in range(nv):
+            pi = mi.PreliminaryIntersection3f()
+            pi.t, pi.prim_index, pi.valid = 1.0, int(face[i]), True
+            pi.prim_uv = mi.Point2f(float(uv[0, i]), float(uv[1, i]))
+            pi.shape = mesh
+            ray = mi.Ray3f([float(c) for c in p[i] + normals[i]],
+                           [float(-c) for c in normals[i]])
+            out.append(pi.compute_surface_interaction(ray))
+        return out
+    pi = dr.zeros(mi.PreliminaryIntersection3f, nv)
+    pi.t = mi.Float(np.ones(nv, np.float32))
+    pi.prim_index = mi.UInt32(face)
+    pi.prim_uv = mi.Point2f(uv)
+    pi.shape = mi.ShapePtr(mesh)
+    pi.valid = mi.Bool(True)
+    ray = mi.Ray3f(mi.Point3f((p + normals).astype(np.float32).T),
+                   mi.Vector3f((-normals).astype(np.float32).T))
+    si = pi.compute_surface_interaction(ray)
+    dr.eval(si)
+    return si
+
+
+def coat_heights(mi, si, coat, count):
+    """h = l max(T.N, z_min) of the coat at the interactions ``si`` (count,); NaN where
+    si is not valid."""
+    import drjit as dr
+    if isinstance(si, list):  # scalar variants
+        return np.array([coat_heights(mi, one, coat, 1)[0] if one.is_valid() else np.nan
+                         for one in si])
+    valid = si.is_valid()
+    p = coat.fur_params(si, valid)
+    length = coat.m_textures['length'].eval_1(si, valid)
+    h = length * dr.maximum(p.tangent.z, LAYER_TZ_MIN)
+    h = np.broadcast_to(np.array(h, dtype=np.float64), (count,)).copy()
+    h[~np.array(valid)] = np.nan
+    return h
+
+
+def heights(mi, shape, coat, points, normals):
+    """The coat's h at the skin under each point (N,), along -normals; NaN where the
+    ray down the normal misses the skin."""
+    return coat_heights(mi, _skin_points(mi, shape, points, normals), coat, len(points))
+
+
+def _check_coat(shape, coat):
+    if 'length' not in coat.m_textures:
+        raise FakeFurError(f'fakefur: the fur layer of shape "{shape.id()}" needs the hair '
+                           'length: give "length", "radius_base" and "radius_tip" instead '
+                           'of "hair_area"')
+
+
+def vertex_areas(v, f):
+    """A third of the area of the faces around each vertex."""
+    a = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                             axis=1)
+    out = np.zeros(len(v))
+    for k in range(3):
+        np.add.at(out, f[:, k], a / 3.0)
+    return out
+
+
+def mesh_shell(mi, shape, coat):
+    """(the shell mesh, a copy of it): ``shape`` offset along its vertex normals by the
+    coat's h, with its faces, UVs and mesh attributes."""
+    params = mi.traverse(shape)
+    v = np.array(params['vertex_positions'], dtype=np.float64).reshape(-1, 3)
+    f = np.array(params['faces'], dtype=np.uint32).reshape(-1, 3)
+    if shape.has_vertex_normals():
+        n = np.array(params['vertex_normals'], dtype=np.float64).reshape(-1, 3)
+    else:  # area-weighted face normals
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n = np.zeros_like(v)
+        for k in range(3):
+            np.add.at(n, f[:, k], fn)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    h = coat_heights(mi, _vertex_interactions(mi, shape, f, n), coat, len(v))
+    if np.all(np.isnan(h)):
+        raise FakeFurError(f'fakefur: cannot find the skin of shape "{shape.id()}" under its '
+                           'vertices to grow the fur layer')
+    h = np.where(np.isnan(h), np.nanmedian(h), h)
+    shell_v = (v + h[:, None] * n).astype(np.float32)
+    spread = vertex_areas(shell_v, f) / np.maximum(vertex_areas(v, f), 1e-30)
+    attributes = [k for k in params.keys() if k.startswith(('vertex_', 'face_')) and k not in
+                  ('vertex_positions', 'vertex_normals', 'vertex_texcoords')]
+
+    def build(name):
+        m = mi.Mesh(name, len(v), len(f), has_vertex_normals=True,
+                    has_vertex_texcoords=shape.has_vertex_texcoords())
+        mp = mi.traverse(m)
+        mp['vertex_positions'] = mi.Float(shell_v.ravel())
+        mp['vertex_normals'] = mi.Float(n.astype(np.float32).ravel())
+        mp['faces'] = mi.UInt32(f.ravel())
+        if shape.has_vertex_texcoords():
+            mp['vertex_texcoords'] = mi.Float(np.array(params['vertex_texcoords'],
+                                                       dtype=np.float32))
+        mp.update()
+        for key in attributes:
+            data = np.array(params[key], dtype=np.float32)
+            count = len(v) if key.startswith('vertex_') else len(f)
+            m.add_attribute(key, len(data) // count, data)
+        m.add_attribute(SPREAD, 1, spread.astype(np.float32))
+        return m
+
+    return build(shape.id() + '_shell'), build(shape.id() + '_layer')
+
+
+def analytic_shell(mi, shape, coat):
+    """(shell dict, copy dict) for a sphere or cylinder: the same shape grown by h
+    about its axis (one height: the coat's h may not vary over it)."""
+    import drjit as dr
+    kind = shape.class_name().lower()
+    rng = np.random.default_rng(0)
+    u = rng.random((2, ANALYTIC_SAMPLES), dtype=np.float32)
+    if scalar(mi):
+        ps = [shape.sample_position(0.0, mi.Point2f(float(a), float(b))) for a, b in u.T]
+        p = np.array([list(q.p) for q in ps], dtype=np.float64)
+        n = np.array([list(q.n) for q in ps], dtype=np.float64)
+    else:
+        ps = shape.sample_position(0.0, mi.Point2f(u))
+        dr.eval(ps)
+        p = np.array(ps.p, dtype=np.float64).T
+        n = np.array(ps.n, dtype=np.float64).T
+    h = heights(mi, shape, coat, p, n)
+    h = h[~np.isnan(h)]
+    if len(h) == 0:
+        raise FakeFurError(f'fakefur: cannot find the skin of shape "{shape.id()}" to grow '
+                           'the fur layer')
+    if h.max() - h.min() > HEIGHT_SPREAD * h.max():
+        raise FakeFurError(f'fakefur: the fur layer over the {kind} "{shape.id()}" needs one '
+                           f'hair height everywhere (here h = l max(T.N, {LAYER_TZ_MIN}) is '
+                           f'{h.min():.4g} to {h.max():.4g}): use a mesh')
+    height = float(np.mean(h))
+    m = np.array(mi.traverse(shape)['to_world'].matrix, dtype=np.float64).reshape(4, 4)
+    radius = float(np.linalg.norm(m[:3, 0]))
+    k = (radius + height) / radius
+    scale = np.diag([k, k, k if kind == 'sphere' else 1.0, 1.0])
+    to_world = mi.ScalarTransform4f((m @ scale).tolist())
+    spread = k * k if kind == 'sphere' else k
+    return ({'type': kind, 'to_world': to_world}, {'type': kind, 'to_world': to_world}, spread)
+
+
+def shell_shape(mi, shape, coat):
+    """The shell over ``shape`` with its fakefur_shell BSDF (a shape or a dict)."""
+    _check_coat(shape, coat)
+    kind = shape.class_name()
+    if shape.is_mesh():
+        shell, copy = mesh_shell(mi, shape, coat)
+        spread = {'type': 'mesh_attribute', 'name': SPREAD}
+    elif kind in ('Sphere', 'Cylinder'):
+        shell, copy, spread = analytic_shell(mi, shape, coat)
+        copy = mi.load_dict(copy)
+    else:
+        raise FakeFurError(f'fakefur: the fur layer grows over meshes, spheres and cylinders, '
+                           f'not a {kind} ("{shape.id()}")')
+    bsdf = mi.load_dict({'type': 'fakefur_shell', 'coat': coat, 'skin': shape,
+                         'layer': copy, 'spread': spread})
+    if isinstance(shell, dict):
+        return mi.load_dict(dict(shell, bsdf=bsdf))
+    return _with_bsdf(mi, shell, bsdf)
+
+
+def _with_bsdf(mi, mesh, bsdf):
+    """``mesh`` with ``bsdf`` (a mesh made in Python has none): the same buffers in a
+    mesh constructed with the BSDF in its properties."""
+    params = mi.traverse(mesh)
+    props = mi.Properties()
+    props['bsdf'] = bsdf
+    m = mi.Mesh(mesh.id(), mesh.vertex_count(), mesh.face_count(), props,
+                has_vertex_normals=True, has_vertex_texcoords=mesh.has_vertex_texcoords())
+    mp = mi.traverse(m)
+    for key in ('vertex_positions', 'vertex_normals', 'faces', 'vertex_texcoords'):
+        if key in params.keys() and key in mp.keys():
+            mp[key] = params[key]
+    mp.update()
+    for key in params.keys():
+        if key.startswith(('vertex_', 'face_')) and key not in (
+                'vertex_positions', 'vertex_normals', 'vertex_texcoords'):  # incl. S
+            data = np.array(params[key], dtype=np.float32)
+            count = mesh.vertex_count() if key.startswith('vertex_') else mesh.face_count()
+            m.add_attribute(key, len(data) // count, data)
+    return m
+
+
+def volumetric(mi, integrator):
+    """``integrator`` if it passes null transmission along shadow rays; ``path`` and
+    ``prb`` as ``volpath`` and ``prbvolpath`` with their max_depth and rr_depth."""
+    name = integrator.class_name() if hasattr(integrator, 'class_name') else ''
+    text = str(integrator)
+    name = name or text.split('[')[0].strip()
+    if name in VOLUMETRIC or text.startswith(tuple(VOLUMETRIC)):
+        return integrator
+    kind = next((v for k, v in SWAP.items() if name == k or text.startswith(k + '[')), None)
+    if kind is None:
+        raise FakeFurError(f'fakefur: the fur layer needs an integrator that takes null '
+                           f'transmission along shadow rays (volpath, prbvolpath, or path and '
+                           f'prb, which become those); this scene has {name or text}')
+    d = {'type': kind}
+    for key in ('max_depth', 'rr_depth'):
+        m = re.search(key + r'\s*=\s*(\d+)', text)
+        if m:
+            value = int(m.group(1))
+            d[key] = -1 if value >= 2 ** 31 else value
+    return mi.load_dict(d)
+
+
+def with_layer(scene):
+    """``scene`` with a fur layer over each shape whose fakefur coat has ``shell``
+    (the same objects in a new scene); ``scene`` itself where none has."""
+    import mitsuba as mi
+    pairs = coated(scene)
+    if not pairs:
+        return scene
+    d = {'type': 'scene', 'integrator': volumetric(mi, scene.integrator())}
+    for i, sensor in enumerate(scene.sensors()):
+        d[f'sensor_{i}'] = sensor
+    for i, emitter in enumerate(scene.emitters()):
+        if not (emitter.flags() & int(mi.EmitterFlags.Surface)):
+            d[f'emitter_{i}'] = emitter  # area lights come with their shapes
+    ids = set()
+    for i, shape in enumerate(scene.shapes()):
+        key = shape.id() if shape.id() and shape.id() not in ids else f'shape_{i}'
+        ids.add(key)
+        d[key] = shape
+    for shape, coat in pairs:
+        key = (shape.id() or 'shape') + '_shell'
+        while key in d:
+            key += '_'
+        d[key] = shell_shape(mi, shape, coat)
+    return mi.load_dict(d)
+
+
+def load_file(path, **defines):
+    """``mi.load_file`` followed by :func:`with_layer`."""
+    import mitsuba as mi
+    return with_layer(mi.load_file(path, **defines))
+
+
+def load_dict(scene_dict):
+    """``mi.load_dict`` followed by :func:`with_layer`."""
+    import mitsuba as mi
+    return with_layer(mi.load_dict(scene_dict))
+
+
+# -- the layer's coverage at the outline, against strands -----------------------------
+
+def outline_rays(kind, radius, distances, rng, axis_half=0.5):
+    """Parallel rays along +y that pass a sphere or a z-axis cylinder (at the origin, of
+    ``radius``) ``distances`` (N,) outside its outline: (origins (N, 3), sectors (N,)),
+    sectors numbering 32 arcs of the outline (sphere) or 32 pieces of its two sides
+    (cylinder, |z| <= axis_half) for the spread of a strand measurement."""
+    n = len(distances)
+    r = radius + np.asarray(distances, np.float64)
+    if kind == 'sphere':
+        phi = rng.uniform(0.0, 2.0 * np.pi, n)
+        o = np.stack([r * np.cos(phi), np.full(n, -10.0), r * np.sin(phi)], 1)
+        sector = (phi / (2.0 * np.pi) * 32).astype(int)
+    elif kind == 'cylinder':
+        side = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+        z = rng.uniform(-axis_half, axis_half, n)
+        o = np.stack([side * r, np.full(n, -10.0), z], 1)
+        sector = ((z + axis_half) / (2 * axis_half) * 16).astype(int).clip(0, 15) + \
+            16 * (side > 0)
+    else:
+        raise ValueError(f'outline_rays: kind "{kind}" is not sphere or cylinder')
+    return o, sector
+
+
+def _rays(mi, origins):
+    return mi.Ray3f(mi.Point3f(origins.astype(np.float32).T), mi.Vector3f(0.0, 1.0, 0.0))
+
+
+def strand_hits(mi, strand_scene, skin_scene, origins):
+    """Whether each ray along +y from ``origins`` meets a strand before the skin."""
+    ray = _rays(mi, origins)
+    t_strand = np.array(strand_scene.ray_intersect(ray).t)
+    t_skin = np.array(skin_scene.ray_intersect(ray).t)
+    return np.isfinite(t_strand) & (t_strand < np.where(np.isfinite(t_skin), t_skin,
+                                                         np.inf) * (1.0 - 1e-6))
+
+
+def layer_opacity(mi, shell, origins):
+    """The layer's alpha for each ray along +y from ``origins`` (1 - the shell's null
+    transmission where it enters the shell; 0 where it misses it)."""
+    scene = mi.load_dict({'type': 'scene', own_key(shell, 'shell'): shell})
+    si = scene.ray_intersect(_rays(mi, origins))
+    valid = si.is_valid()
+    tr = shell.bsdf().eval_null_transmission(si, valid)
+    return np.where(np.array(valid), 1.0 - np.array(tr)[0], 0.0)
+
+
+def binned(distances, values, sectors, edges):
+    """(mean, standard error) of ``values`` per bin of ``distances``; the error from the
+    spread of the sectors' means (strand placement and ray sampling both)."""
+    mean, err = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (distances >= a) & (distances < b)
+        per = np.array([values[m][sectors[m] == k].mean() for k in np.unique(sectors[m])])
+        mean.append(values[m].mean())
+        err.append(per.std(ddof=1) / np.sqrt(len(per)))
+    return np.array(mean), np.array(err)

@@ -1,0 +1,218 @@
+"""Strands only where a scene needs them: a coat split between strands and fake fur.
+
+Goldman's fake fur stands in for hairs much smaller than a pixel. For one camera,
+:func:`strand_weight` says how much of the coat at a skin point must be explicit
+strands: 1 where single hairs are resolved (fewer than ``hairs_per_pixel`` roots in
+a pixel's footprint on the skin, or a hair wider than ``hair_pixels`` pixels) or
+where the coat is in silhouette (|N.V| below ``silhouette``), 0 where neither holds,
+with a smooth ramp between (a factor 4 in hairs per pixel and in width, a factor 2
+in |N.V|); only where the camera sees (in its frustum, facing it or at the
+outline). :func:`hybrid_scene` grows strands with that weight w (each root of a
+full-density coat kept with probability w, so the strands have density w D) and
+gives the skin's fakefur coat the density (1 - w) D through the ``fakefur_lod``
+texture, the same function of the point: the two opacities combine to the full
+coat's, exp(-w x) exp(-(1 - w) x) = exp(-x), and there is no seam to hide.
+"""
+
+import math
+import os
+from dataclasses import dataclass
+
+import drjit as dr
+import numpy as np
+
+RAMP = 4.0        # the resolved criteria fade over a factor 4
+SIL_RAMP = 2.0    # the silhouette over a factor 2 in |N.V|
+FRAME_MARGIN = 0.05
+MARGIN_LENGTHS = 2.0  # the coat within this many hair lengths of the frame counts as seen
+
+
+@dataclass
+class Camera:
+    """What the weight needs of a perspective camera (fov along x)."""
+    origin: tuple
+    forward: tuple
+    right: tuple
+    up: tuple
+    tan_half_x: float
+    tan_half_y: float
+    width: int
+
+    @classmethod
+    def from_dict(cls, sensor):
+        """From a perspective sensor's dict (``to_world`` a look-at transform, ``fov``
+        along x, the film's width and height)."""
+        import mitsuba as mi
+        if sensor.get('type') != 'perspective' or sensor.get('fov_axis', 'x') != 'x':
+            raise ValueError('lod: the camera must be a perspective sensor with fov_axis x')
+        m = np.array(mi.ScalarTransform4f(sensor['to_world']).matrix, np.float64).reshape(4, 4)
+        film = sensor.get('film', {})
+        w, h = int(film.get('width', 768)), int(film.get('height', 576))
+        t = math.tan(math.radians(float(sensor.get('fov', 39.3077))) / 2.0)
+        unit = lambda v: tuple(float(c) for c in v / np.linalg.norm(v))  # noqa: E731
+        # Mitsuba's camera space: x left, y up, z forward
+        return cls(origin=tuple(float(c) for c in m[:3, 3]), forward=unit(m[:3, 2]),
+                   right=unit(-m[:3, 0]), up=unit(m[:3, 1]), tan_half_x=t,
+                   tan_half_y=t * h / w, width=w)
+
+    def pixel_size(self, distance):
+        """The side of a pixel at ``distance`` along the view axis."""
+        return 2.0 * distance * self.tan_half_x / self.width
+
+
+def _ramp_down(x, lo, hi):
+    """1 below lo, 0 above hi, linear in log x between."""
+    return dr.clip((math.log(hi) - dr.log(dr.maximum(x, 1e-30))) / math.log(hi / lo),
+                   0.0, 1.0)
+
+
+def in_frame(cam, p, margin=0.0):
+    """Whether points p (world) are in front of the camera and inside its frame, the
+    frame grown by FRAME_MARGIN of it and by ``margin`` in world units;
+    (mask, distance along the view axis)."""
+    vec = type(p)
+    rel = p - vec(*cam.origin)
+    z = dr.dot(rel, vec(*cam.forward))
+    ok = z > -margin
+    zs = dr.maximum(z, 1e-6)
+    x = dr.abs(dr.dot(rel, vec(*cam.right))) - margin
+    y = dr.abs(dr.dot(rel, vec(*cam.up))) - margin
+    lim = 1.0 + FRAME_MARGIN
+    return ok & (x <= lim * zs * cam.tan_half_x) & (y <= lim * zs * cam.tan_half_y), zs
+
+
+def strand_weight(cam, p, n, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,
+                  silhouette=0.2, margin=0.0):
+    """w in [0, 1]: the share of the coat at skin points p (normals n, Dr.Jit
+    vectors, world space) that must be strands for ``cam``; ``density`` D and the
+    hair's mean ``radius`` there. ``silhouette`` 0 grows none for the outline.
+    ``margin``: the world distance around the frame where the coat counts as seen
+    (hairs rooted there reach into a close-up and shadow it: MARGIN_LENGTHS hair
+    lengths in hybrid_scene)."""
+    vec = type(p)
+    v = vec(*cam.origin) - p
+    v = v / dr.maximum(dr.norm(v), 1e-30)
+    cos = dr.dot(n, v)
+    seen, zs = in_frame(cam, p, margin)
+    pixel = 2.0 * zs * cam.tan_half_x / cam.width
+    hpp = density * pixel * pixel / dr.maximum(dr.abs(cos), 1e-3)
+    width_px = 2.0 * radius / pixel
+    resolved = dr.maximum(_ramp_down(hpp, hairs_per_pixel, hairs_per_pixel * RAMP),
+                          1.0 - _ramp_down(width_px, hair_pixels / RAMP, hair_pixels))
+    resolved = dr.select(cos > 0.0, resolved, 0.0)
+    if silhouette > 0.0:
+        sil = _ramp_down(dr.abs(cos), silhouette, silhouette * SIL_RAMP)
+    else:
+        sil = 0.0
+    return dr.select(seen, dr.maximum(resolved, sil), 0.0)
+
+
+def make_lod_texture_class(mi):
+    """The ``fakefur_lod`` texture: (1 - w) D, the fake fur's share of the density."""
+
+    class FakeFurLOD(mi.Texture):
+        def __init__(self, props):
+            mi.Texture.__init__(self, props)
+            self.m_density = float(props.get('density'))
+            self.m_radius = float(props.get('radius'))
+            self.m_hpp = float(props.get('hairs_per_pixel', 1.0))
+            self.m_px = float(props.get('hair_pixels', 1.0))
+            self.m_sil = float(props.get('silhouette', 0.2))
+            self.m_margin = float(props.get('margin', 0.0))
+            self.m_cam = Camera(
+                origin=tuple(props.get('origin')), forward=tuple(props.get('forward')),
+                right=tuple(props.get('right')), up=tuple(props.get('up')),
+                tan_half_x=float(props.get('tan_half_x')),
+                tan_half_y=float(props.get('tan_half_y')), width=int(props.get('width')))
+
+        def weight(self, si, active=True):
+            return strand_weight(self.m_cam, si.p, si.sh_frame.n, self.m_density,
+                                 self.m_radius, self.m_hpp, self.m_px, self.m_sil,
+                                 self.m_margin)
+
+        def eval_1(self, si, active=True):
+            return dr.select(active, self.m_density * (1.0 - self.weight(si, active)), 0.0)
+
+        def eval(self, si, active=True):
+            return mi.Color3f(self.eval_1(si, active))
+
+        def eval_3(self, si, active=True):
+            return mi.Vector3f(self.eval_1(si, active))
+
+        def mean(self):
+            return self.m_density
+
+        def traverse(self, callback):
+            pass
+
+        def parameters_changed(self, keys=[]):
+            pass
+
+        def to_string(self):
+            return (f'FakeFurLOD[density = {self.m_density}, hairs_per_pixel = {self.m_hpp}, '
+                    f'hair_pixels = {self.m_px}, silhouette = {self.m_sil}]')
+
+    return FakeFurLOD
+
+
+def lod_texture(cam, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,
+                silhouette=0.2, margin=0.0):
+    """The dict of a ``fakefur_lod`` texture for ``cam``."""
+    return {'type': 'fakefur_lod', 'density': float(density), 'radius': float(radius),
+            'hairs_per_pixel': float(hairs_per_pixel), 'hair_pixels': float(hair_pixels),
+            'silhouette': float(silhouette), 'margin': float(margin),
+            'origin': list(cam.origin),
+            'forward': list(cam.forward), 'right': list(cam.right), 'up': list(cam.up),
+            'tan_half_x': cam.tan_half_x, 'tan_half_y': cam.tan_half_y, 'width': cam.width}
+
+
+def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
+                 hair_pixels=1.0, silhouette=0.2, normalization='goldman', tangent=None):
+    """(scene dict, Strands): ``fur_scene``'s fakefur coat on ``shape_key`` split for
+    its camera: strands (written to ``workdir``) where w > 0, fakefur of density
+    (1 - w) D on the skin. The coat needs ``length``, ``radius_base``, ``radius_tip``
+    and a constant ``density``; ``tangent`` as for strands.grow."""
+    import mitsuba as mi
+    from . import strands as S
+    scene = dict(fur_scene)
+    shape = dict(scene[shape_key])
+    fur = dict(shape['bsdf'])
+    density = float(fur['density'])
+    length, rb, rt = (float(fur[k]) for k in ('length', 'radius_base', 'radius_tip'))
+    cam = Camera.from_dict(scene['sensor'])
+    kw = dict(hairs_per_pixel=hairs_per_pixel, hair_pixels=hair_pixels,
+              silhouette=silhouette, margin=MARGIN_LENGTHS * length)
+    radius = 0.5 * (rb + rt)
+    skin = dict(shape)
+    skin.pop('bsdf')
+    mesh = mi.load_dict(skin)
+    full = S.grow(mesh, density, length, rb, rt, seed=seed,
+                  **({} if tangent is None else {'tangent': tangent}))
+    keep = np.zeros(len(full), bool)
+    rng = np.random.default_rng(seed + 1)
+    if len(full):
+        # the weight at each root, from the skin's normal there
+        w = np.array(strand_weight(cam, mi.Point3f(full.roots.T),
+                                   mi.Vector3f(full.normals.T), density, radius, **kw))
+        w = np.broadcast_to(w, (len(full),))
+        keep = rng.random(len(full)) < w
+    kept = S.Strands(full.roots[keep], full.tangents[keep], full.length, full.radius_base,
+                     full.radius_tip, full.seconds, full.normals[keep])
+    os.makedirs(workdir, exist_ok=True)
+    curve = os.path.join(workdir, f'{shape_key}_lod_strands.txt')
+    tangents = os.path.join(workdir, f'{shape_key}_lod_tangents.npy')
+    fur['density'] = lod_texture(cam, density, radius, **kw)
+    shape['bsdf'] = fur
+    scene[shape_key] = shape
+    if len(kept):
+        S.write(kept, curve, tangents)
+        hair = fur.get('hair_color', {'type': 'rgb', 'value': [0.637597, 0.287441, 0.177888]})
+        strand_bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents),
+                       'hair_color': hair, 'normalization': normalization}
+        for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
+            if k in fur:
+                strand_bsdf[k] = fur[k]
+        scene[shape_key + '_strands'] = {'type': 'linearcurve',
+                                         'filename': os.path.abspath(curve),
+                                         'bsdf': strand_bsdf}
+    return scene, kept

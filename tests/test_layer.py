@@ -1,0 +1,352 @@
+"""The fur layer past the skin (fakefur_mi.layer, the fakefur_shell BSDF).
+
+What it must do (issue "A fuzzy outline and close-ups"): leave the interior as the
+coat alone renders it, give rays that pass the skin the coverage that strands grown
+from the same parameters give them, load from XML and Python with one option, and
+stay differentiable.
+"""
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import fakefur_mi
+from fakefur_mi import layer, model
+from fakefur_mi import strands as S
+from fakefur_mi.params import FakeFurError
+from fakefur_mi.scene import SceneError, load_scene
+
+LENGTH, RB, RT, DENSITY = 0.08, 1e-4, 5e-5, 41700.0
+TANGENT = (1.0, 1.0, 3.0)
+T_Z = 3.0 / math.sqrt(11.0)
+HEIGHT = LENGTH * T_Z
+
+
+def coat(**extra):
+    d = {'type': 'fakefur', 'density': DENSITY, 'length': LENGTH, 'radius_base': RB,
+         'radius_tip': RT, 'hair_count': 0, 'tangent': list(TANGENT), 'shell': True,
+         'multiple_scattering': False}
+    d.update(extra)
+    return d
+
+
+def sphere_scene(bsdf, integrator='volpath', res=48):
+    return {'type': 'scene', 'integrator': {'type': integrator, 'max_depth': 3},
+            'sensor': {'type': 'perspective', 'fov': 30,
+                       'to_world': mi.ScalarTransform4f().look_at(
+                           origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                       'film': {'type': 'hdrfilm', 'width': res, 'height': res}},
+            'ball': {'type': 'sphere', 'bsdf': bsdf},
+            'key': {'type': 'directional', 'direction': [1, 1, -1], 'irradiance': 2.0},
+            'ambient': {'type': 'constant', 'radiance': 0.3}}
+
+
+def shell_of(scene):
+    return next(s for s in scene.shapes() if s.id().endswith('_shell'))
+
+
+# -- building it -------------------------------------------------------------------
+
+def test_the_option_grows_a_shell_at_the_hairs_height(variant_llvm_ad_rgb):
+    scene = fakefur_mi.load_dict(sphere_scene(coat(), integrator='path'))
+    ids = sorted(s.id() for s in scene.shapes())
+    assert ids == ['ball', 'ball_shell']
+    assert str(scene.integrator()).startswith('VolumetricSimplePathIntegrator')
+    assert 'max_depth = 3' in str(scene.integrator())
+    bbox = shell_of(scene).bbox()
+    assert np.allclose(np.array(bbox.max), 1.0 + HEIGHT, rtol=1e-5)
+    # without the option, the scene is Mitsuba's own
+    plain = fakefur_mi.load_dict(sphere_scene(coat(shell=False), integrator='path'))
+    assert [s.id() for s in plain.shapes()] == ['ball']
+    assert str(plain.integrator()).startswith('PathIntegrator')
+
+
+def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
+    """On a mesh the shell is the skin moved along its normals by l max(T.N, z_min),
+    T the coat's own tangent at each vertex; the attributes travel with it."""
+    mesh = mi.load_dict({'type': 'obj', 'filename': 'tests/data/cow.obj'})
+    params = mi.traverse(mesh)
+    v = np.array(params['vertex_positions']).reshape(-1, 3)
+    n = np.array(params['vertex_normals']).reshape(-1, 3)
+    hair = np.tile(np.array([0.0, 1.0, 0.0], np.float32), len(v))
+    mesh.add_attribute('vertex_hair', 3, hair)
+    bsdf = mi.load_dict(coat(tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
+                             tangent_space='world', length=0.05))
+    shell, copy = layer.mesh_shell(mi, mesh, bsdf)
+    sv = np.array(mi.traverse(shell)['vertex_positions']).reshape(-1, 3)
+    h = np.linalg.norm(sv - v, axis=1)
+    # T = +y world: T.N = n_y where the hair points out of the skin, else the minimum
+    expect = 0.05 * np.maximum(n[:, 1], model.LAYER_TZ_MIN)
+    assert np.allclose(h, expect, rtol=1e-3, atol=1e-6)
+    assert np.allclose(np.array(mi.traverse(shell)['vertex_hair']), hair)
+    spread = np.array(mi.traverse(shell)[layer.SPREAD])
+    assert np.all(spread > 0.5) and np.all(np.isfinite(spread))
+
+
+@pytest.mark.parametrize('bad, message', [
+    ({'hair_area': 0.15, 'length': None}, 'needs the hair length'),
+])
+def test_the_layer_needs_the_hair_length(variant_llvm_ad_rgb, bad, message):
+    b = coat()
+    for k in ('length', 'radius_base', 'radius_tip'):
+        b.pop(k)
+    b['hair_area'] = 0.15
+    with pytest.raises(FakeFurError, match=message):
+        fakefur_mi.load_dict(sphere_scene(b))
+
+
+def test_an_integrator_without_null_transmission_is_refused(variant_llvm_ad_rgb):
+    d = sphere_scene(coat())
+    d['integrator'] = {'type': 'direct'}
+    with pytest.raises(FakeFurError, match='needs an integrator that takes null'):
+        fakefur_mi.load_dict(d)
+
+
+def test_a_varying_height_on_a_sphere_is_refused(variant_llvm_ad_rgb):
+    tex = mi.TensorXf(np.array([[[1, 0, 0.2], [0, 0, 1]]], np.float32))
+    b = coat(tangent={'type': 'bitmap', 'data': tex, 'raw': True})
+    with pytest.raises(FakeFurError, match='needs one hair height everywhere'):
+        fakefur_mi.load_dict(sphere_scene(b))
+
+
+# -- (a) the interior is the coat's own ------------------------------------------
+
+def test_rays_that_reach_the_skin_see_exactly_the_coat(variant_llvm_ad_rgb):
+    """eval, pdf and sample of the shell, for rays that go on to the skin, are the
+    coat's at the point where they reach it (directions carried between the frames)."""
+    scene = fakefur_mi.load_dict(sphere_scene(coat(multiple_scattering=True)))
+    skin_only = mi.load_dict({'type': 'scene', 'ball': scene.shapes()[0]})
+    n = 4096
+    rng = np.random.default_rng(0)
+    r = np.sqrt(rng.random(n)) * 0.999
+    phi = rng.random(n) * 2 * np.pi
+    o = np.stack([r * np.cos(phi), np.full(n, -5.0), r * np.sin(phi)], 1)
+    ray = mi.Ray3f(mi.Point3f(o.astype(np.float32).T), mi.Vector3f(0, 1, 0))
+    si = scene.ray_intersect(ray)
+    assert np.all(np.array(si.shape == mi.ShapePtr(shell_of(scene))))
+    sk = skin_only.ray_intersect(ray)
+    shell_bsdf, coat_bsdf = shell_of(scene).bsdf(), sk.bsdf()
+    ctx = mi.BSDFContext()
+    wo = dr.normalize(mi.Vector3f(rng.normal(size=(3, n)).astype(np.float32)))
+    wo = dr.select(dr.dot(wo, sk.n) < 0, -wo, wo)
+    a = shell_bsdf.eval(ctx, si, si.to_local(wo))
+    b = coat_bsdf.eval(ctx, sk, sk.to_local(wo))
+    assert np.allclose(np.array(a), np.array(b), rtol=2e-4, atol=1e-6)
+    pa = shell_bsdf.pdf(ctx, si, si.to_local(wo))
+    pb = coat_bsdf.pdf(ctx, sk, sk.to_local(wo))
+    assert np.allclose(np.array(pa), np.array(pb), rtol=2e-4, atol=1e-6)
+    u1, u2 = mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n)))
+    bsa, wa = shell_bsdf.sample(ctx, si, u1, u2)
+    bsb, wb = coat_bsdf.sample(ctx, sk, u1, u2)
+    assert np.allclose(np.array(wa), np.array(wb), rtol=2e-4, atol=1e-6)
+    assert np.allclose(np.array(si.to_world(bsa.wo)), np.array(sk.to_world(bsb.wo)),
+                       atol=1e-4)
+    assert np.array_equal(np.array(bsa.sampled_type), np.array(bsb.sampled_type))
+    assert np.allclose(np.array(shell_bsdf.eval_null_transmission(si)), 0.0)
+
+
+def test_the_interior_renders_as_the_coat_alone(variant_llvm_ad_rgb):
+    """Away from the outline, the render with the layer equals the coat's (its own
+    render, path integrator) within the Monte Carlo error of the two."""
+    res = 48
+    base = mi.load_dict(sphere_scene(coat(shell=False, multiple_scattering=True),
+                                     integrator='path', res=res))
+    with_layer = fakefur_mi.load_dict(sphere_scene(coat(multiple_scattering=True), res=res))
+    runs = {}
+    for name, sc in (('base', base), ('layer', with_layer)):
+        imgs = [np.array(mi.render(sc, spp=16, seed=10 * k + (name == 'layer')))[..., :3]
+                for k in range(8)]
+        runs[name] = np.array(imgs)
+    ys, xs = np.mgrid[0:res, 0:res]
+    # pixels well inside the outline (the skin's outline is at 0.85 of the frame's
+    # half-width, the layer's at 0.915)
+    rad = np.hypot(xs + 0.5 - res / 2, ys + 0.5 - res / 2) / (res / 2)
+    inner = rad < 0.7
+    a = runs['base'][:, inner].mean(axis=(1, 2))
+    b = runs['layer'][:, inner].mean(axis=(1, 2))
+    diff = a.mean() - b.mean()
+    err = math.sqrt(a.var(ddof=1) / len(a) + b.var(ddof=1) / len(b))
+    assert abs(diff) < 4 * err + 1e-7, (diff, err)
+    # and the outline does change: hair appears past the skin
+    ring = (rad > 0.86) & (rad < 0.91)
+    assert np.abs(runs['base'][:, ring].mean() - runs['layer'][:, ring].mean()) > 0.02
+
+
+# -- (b) the coverage at the outline, against strands ------------------------------
+
+@pytest.mark.parametrize('kind', ['sphere', 'cylinder'])
+def test_outline_coverage_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
+    """The probability that a ray passing the skin at distance d meets a hair, as a
+    function of d/h: the layer against straight strands grown from the same
+    parameters (same density, length, taper, direction), within 3 standard errors of
+    the strand measurement, over 0 <= d <= 0.95 h (above that the strands' tips rise
+    l^2 (1 - T_z^2) / 2R, 0.8 % of h, above the layer: their rounded skin)."""
+    if kind == 'sphere':
+        shape = {'type': 'sphere', 'radius': 1.0}
+        radius = 1.0
+    else:
+        shape = {'type': 'cylinder', 'p0': [0, 0, -1.5], 'p1': [0, 0, 1.5], 'radius': 0.6}
+        radius = 0.6
+    skin = mi.load_dict(shape)
+    st = S.grow(skin, DENSITY, LENGTH, RB, RT, tangent=TANGENT, seed=3)
+    S.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
+    strands = mi.load_dict({'type': 'scene', 'skin': shape,
+                            'hair': {'type': 'linearcurve', 'filename': str(tmp_path / 'c.txt')}})
+    skin_scene = mi.load_dict({'type': 'scene', 'skin': shape})
+    scene = fakefur_mi.load_dict({'type': 'scene', 'integrator': {'type': 'volpath'},
+                                  'skin': dict(shape, bsdf=coat())})
+    rng = np.random.default_rng(1)
+    d = rng.uniform(0.0, 0.95 * HEIGHT, 1_000_000)
+    o, sectors = layer.outline_rays(kind, radius, d, rng)
+    hit = layer.strand_hits(mi, strands, skin_scene, o).astype(np.float64)
+    alpha = layer.layer_opacity(mi, shell_of(scene), o)
+    edges = np.linspace(0.0, 0.95 * HEIGHT, 20)
+    s_mean, s_err = layer.binned(d, hit, sectors, edges)
+    l_mean, _ = layer.binned(d, alpha, sectors, edges)
+    assert np.all(np.abs(s_mean - l_mean) <= 3 * s_err), np.c_[s_mean, s_err, l_mean]
+    # not trivially: the coverage falls from nearly 1 to about a half across the layer
+    assert s_mean[0] > 0.95 and s_mean[-1] < 0.75
+
+
+def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
+    """Crossing the layer from top to skin, sigma h / w.z is Goldman's x(w)."""
+    rng = np.random.default_rng(2)
+    w = rng.normal(size=(3, 64))
+    w[2] = np.abs(w[2]) + 0.05
+    w /= np.linalg.norm(w, axis=0)
+    t = np.array(TANGENT) / np.linalg.norm(TANGENT)
+    wv = mi.Vector3f(w.astype(np.float32))
+    tv = mi.Vector3f(*[float(c) for c in t])
+    sigma = model.layer_extinction(wv, tv, 2.0, 0.15, 0.3)
+    x = model.coverage(wv, tv, 2.0, 0.15)
+    h = 0.3 * t[2]
+    assert np.allclose(np.array(sigma) * h / w[2], np.array(x), rtol=1e-5)
+
+
+# -- the hair met in the layer: sampling agrees with eval and pdf ------------------
+
+def test_hair_events_sample_as_eval_and_pdf_say(variant_llvm_ad_rgb):
+    scene = fakefur_mi.load_dict(sphere_scene(coat(multiple_scattering=True)))
+    shell = shell_of(scene)
+    n = 20000
+    rng = np.random.default_rng(4)
+    d = rng.uniform(0.05, 0.9, n) * HEIGHT
+    o, _ = layer.outline_rays('sphere', 1.0, d, rng)
+    ray = mi.Ray3f(mi.Point3f(o.astype(np.float32).T), mi.Vector3f(0, 1, 0))
+    si = mi.load_dict({'type': 'scene', 's': shell}).ray_intersect(ray)
+    bsdf = shell.bsdf()
+    ctx = mi.BSDFContext()
+    alpha = 1.0 - np.array(bsdf.eval_null_transmission(si))[0]
+    u1, u2 = mi.Float(rng.random(n)), mi.Point2f(rng.random((2, n)))
+    bs, w = bsdf.sample(ctx, si, u1, u2)
+    null = np.array(bs.sampled_type) == int(mi.BSDFFlags.Null)
+    # the null event with probability 1 - alpha, weight 1
+    assert abs(null.mean() - (1 - alpha).mean()) < 4 * math.sqrt(0.25 / n)
+    assert np.allclose(np.array(w)[:, null], 1.0)
+    f = np.array(bsdf.eval(ctx, si, bs.wo))
+    pdf = np.array(bsdf.pdf(ctx, si, bs.wo))
+    hair = ~null & (np.array(bs.pdf) > 0)
+    assert hair.sum() > 1000
+    assert np.allclose(np.array(bs.pdf)[hair], pdf[hair], rtol=1e-4)
+    assert np.allclose(np.array(w)[:, hair], f[:, hair] / pdf[hair], rtol=1e-3, atol=1e-6)
+
+
+# -- (c) from XML and Python scenes -----------------------------------------------
+
+XML = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="4"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, -4.5, 0" target="0, 0, 0" up="0, 0, 1"/></transform>
+        <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="32"/></film>
+        <sampler type="independent"><integer name="sample_count" value="4"/></sampler>
+    </sensor>
+    <emitter type="constant"><float name="radiance" value="0.5"/></emitter>
+    <shape type="sphere" id="ball">
+        <bsdf type="fakefur">
+            <float name="density" value="41700"/>
+            <float name="length" value="0.08"/>
+            <float name="radius_base" value="1e-4"/>
+            <float name="radius_tip" value="5e-5"/>
+            <boolean name="shell" value="true"/>
+        </bsdf>
+    </shape>
+</scene>
+"""
+
+
+def test_xml_and_python_scenes_get_the_layer(variant_llvm_ad_rgb, tmp_path):
+    path = tmp_path / 'ball.xml'
+    path.write_text(XML)
+    for scene in (fakefur_mi.load_file(str(path)), load_scene(str(path))):
+        assert sorted(s.id() for s in scene.shapes()) == ['ball', 'ball_shell']
+        img = np.array(mi.render(scene, spp=4))
+        assert np.all(np.isfinite(img))
+    script = tmp_path / 'ball.py'
+    script.write_text(
+        'import mitsuba as mi\n'
+        'def make_scene():\n'
+        "    return {'type': 'scene', 'integrator': {'type': 'path'},\n"
+        "            'sensor': {'type': 'perspective', 'film': {'type': 'hdrfilm',\n"
+        "                       'width': 16, 'height': 16},\n"
+        "                       'to_world': mi.ScalarTransform4f().look_at(\n"
+        "                           origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1])},\n"
+        "            'ambient': {'type': 'constant'},\n"
+        "            'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur', 'length': 0.08,\n"
+        "                     'radius_base': 1e-4, 'radius_tip': 5e-5, 'density': 41700.0,\n"
+        "                     'shell': True}}}\n")
+    scene = load_scene(str(script))
+    assert sorted(s.id() for s in scene.shapes()) == ['ball', 'ball_shell']
+
+
+def test_xml_layer_error_is_one_line(variant_llvm_ad_rgb, tmp_path):
+    path = tmp_path / 'bad.xml'
+    path.write_text(XML.replace('<integrator type="path"><integer name="max_depth" value="4"/>'
+                                '</integrator>', '<integrator type="direct"/>'))
+    with pytest.raises(SceneError, match='needs an integrator') as e:
+        load_scene(str(path))
+    assert '\n' not in str(e.value)
+
+
+def test_scalar_variant_renders_the_layer(variant_scalar_rgb):
+    scene = fakefur_mi.load_dict(sphere_scene(coat(), res=8))
+    img = np.array(mi.render(scene, spp=2))
+    assert img.shape[:2] == (8, 8) and np.all(np.isfinite(img))
+
+
+# -- (d) differentiable -------------------------------------------------------------
+
+def test_outline_gradient_matches_finite_differences(variant_llvm_ad_rgb):
+    """d(sum of the outline ring)/d(density) through the layer (prbvolpath, reverse
+    mode) against central differences of the same seed's renders."""
+    res = 32
+    d = sphere_scene(coat(), integrator='prb', res=res)
+    d['ambient']['radiance'] = 1.0
+    scene = fakefur_mi.load_dict(d)
+    assert str(scene.integrator()).startswith('PRBVolpath')
+    params = mi.traverse(scene)
+    key = 'ball.bsdf.density.value'
+    base = float(params[key][0])
+    ys, xs = np.mgrid[0:res, 0:res]
+    rad = np.hypot(xs + 0.5 - res / 2, ys + 0.5 - res / 2) / (res / 2)
+    ring = (rad > 0.86) & (rad < 0.92)
+    weights = mi.TensorXf(np.repeat(ring[..., None], 3, axis=2).astype(np.float32))
+
+    def ring_sum(value, spp=256):
+        params[key] = value
+        params.update()
+        return float(np.array(mi.render(scene, params, spp=spp, seed=5))[..., :3][ring].sum())
+
+    eps = 0.05 * base
+    fd = (ring_sum(base + eps) - ring_sum(base - eps)) / (2 * eps)
+    params[key] = mi.Float(base)
+    dr.enable_grad(params[key])
+    params.update()
+    img = mi.render(scene, params, spp=256, seed=5)
+    dr.backward(dr.sum(img * weights, axis=None))
+    grad = float(dr.grad(params[key])[0])
+    assert fd != 0.0
+    assert abs(grad - fd) < 0.05 * abs(fd), (grad, fd)
