@@ -177,6 +177,11 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
     scene = dict(fur_scene)
     shape = dict(scene[shape_key])
     fur = dict(shape['bsdf'])
+    if fur.get('shell'):
+        # the layer's BSDF follows a ray to the skin through a scene of the skin alone:
+        # strands inside the layer would be passed over
+        raise ValueError('lod: the hybrid does not combine with the fur layer ("shell"): '
+                         'its silhouette strands stand in for the layer')
     density = float(fur['density'])
     length, rb, rt = (float(fur[k]) for k in ('length', 'radius_base', 'radius_tip'))
     cam = Camera.from_dict(scene['sensor'])

@@ -126,3 +126,11 @@ def test_a_close_up_keeps_a_small_share_of_the_strands(variant_llvm_ad_rgb, tmp_
 def test_camera_needs_perspective_along_x(variant_llvm_ad_rgb):
     with pytest.raises(ValueError, match='perspective sensor with fov_axis x'):
         lod.Camera.from_dict({'type': 'orthographic'})
+
+
+def test_the_hybrid_refuses_the_fur_layer(variant_llvm_ad_rgb, tmp_path):
+    """The layer's BSDF follows rays to the skin without the strands: refused."""
+    d = scene(2.5)
+    d['ball']['bsdf']['shell'] = True
+    with pytest.raises(ValueError, match='does not combine with the fur layer'):
+        lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
