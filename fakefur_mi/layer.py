@@ -143,8 +143,8 @@ def vertex_areas(v, f):
 
 
 def mesh_shell(mi, shape, coat):
-    """(the shell mesh, a copy of it): ``shape`` offset along its vertex normals by the
-    coat's h, with its faces, UVs and mesh attributes."""
+    """A function (name, bsdf=None) -> mesh that builds the shell: ``shape`` offset along
+    its vertex normals by the coat's h, with its faces, UVs and mesh attributes, and S."""
     params = mi.traverse(shape)
     v = np.array(params['vertex_positions'], dtype=np.float64).reshape(-1, 3)
     f = np.array(params['faces'], dtype=np.uint32).reshape(-1, 3)
@@ -166,8 +166,11 @@ def mesh_shell(mi, shape, coat):
     attributes = [k for k in params.keys() if k.startswith(('vertex_', 'face_')) and k not in
                   ('vertex_positions', 'vertex_normals', 'vertex_texcoords')]
 
-    def build(name):
-        m = mi.Mesh(name, len(v), len(f), has_vertex_normals=True,
+    def build(name, bsdf=None):
+        props = mi.Properties()
+        if bsdf is not None:  # a mesh made in Python takes its BSDF from its properties
+            props['bsdf'] = bsdf
+        m = mi.Mesh(name, len(v), len(f), props, has_vertex_normals=True,
                     has_vertex_texcoords=shape.has_vertex_texcoords())
         mp = mi.traverse(m)
         mp['vertex_positions'] = mi.Float(shell_v.ravel())
@@ -184,7 +187,7 @@ def mesh_shell(mi, shape, coat):
         m.add_attribute(SPREAD, 1, spread.astype(np.float32))
         return m
 
-    return build(shape.id() + '_shell'), build(shape.id() + '_layer')
+    return build
 
 
 def analytic_shell(mi, shape, coat):
@@ -226,8 +229,10 @@ def shell_shape(mi, shape, coat):
     """The shell over ``shape`` with its fakefur_shell BSDF (a shape or a dict)."""
     _check_coat(shape, coat)
     kind = shape.class_name()
+    name = shape.id() or 'shape'
     if shape.is_mesh():
-        shell, copy = mesh_shell(mi, shape, coat)
+        build = mesh_shell(mi, shape, coat)
+        copy = build(name + '_layer')
         spread = {'type': 'mesh_attribute', 'name': SPREAD}
     elif kind in ('Sphere', 'Cylinder'):
         shell, copy, spread = analytic_shell(mi, shape, coat)
@@ -235,33 +240,14 @@ def shell_shape(mi, shape, coat):
     else:
         raise FakeFurError(f'fakefur: the fur layer grows over meshes, spheres and cylinders, '
                            f'not a {kind} ("{shape.id()}")')
+    ids = shape.id(), coat.id()
     bsdf = mi.load_dict({'type': 'fakefur_shell', 'coat': coat, 'skin': shape,
                          'layer': copy, 'spread': spread})
-    if isinstance(shell, dict):
-        return mi.load_dict(dict(shell, bsdf=bsdf))
-    return _with_bsdf(mi, shell, bsdf)
-
-
-def _with_bsdf(mi, mesh, bsdf):
-    """``mesh`` with ``bsdf`` (a mesh made in Python has none): the same buffers in a
-    mesh constructed with the BSDF in its properties."""
-    params = mi.traverse(mesh)
-    props = mi.Properties()
-    props['bsdf'] = bsdf
-    m = mi.Mesh(mesh.id(), mesh.vertex_count(), mesh.face_count(), props,
-                has_vertex_normals=True, has_vertex_texcoords=mesh.has_vertex_texcoords())
-    mp = mi.traverse(m)
-    for key in ('vertex_positions', 'vertex_normals', 'faces', 'vertex_texcoords'):
-        if key in params.keys() and key in mp.keys():
-            mp[key] = params[key]
-    mp.update()
-    for key in params.keys():
-        if key.startswith(('vertex_', 'face_')) and key not in (
-                'vertex_positions', 'vertex_normals', 'vertex_texcoords'):  # incl. S
-            data = np.array(params[key], dtype=np.float32)
-            count = mesh.vertex_count() if key.startswith('vertex_') else mesh.face_count()
-            m.add_attribute(key, len(data) // count, data)
-    return m
+    shape.set_id(ids[0])  # load_dict names a loaded object after its key: undo that
+    coat.set_id(ids[1])
+    if shape.is_mesh():
+        return build(name + '_shell', bsdf)
+    return mi.load_dict(dict(shell, bsdf=bsdf))
 
 
 def volumetric(mi, integrator):

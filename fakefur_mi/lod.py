@@ -136,9 +136,6 @@ def make_lod_texture_class(mi):
         def eval(self, si, active=True):
             return mi.Color3f(self.eval_1(si, active))
 
-        def eval_3(self, si, active=True):
-            return mi.Vector3f(self.eval_1(si, active))
-
         def mean(self):
             return self.m_density
 

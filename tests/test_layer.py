@@ -75,7 +75,7 @@ def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
     mesh.add_attribute('vertex_hair', 3, hair)
     bsdf = mi.load_dict(coat(tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
                              tangent_space='world', length=0.05))
-    shell, copy = layer.mesh_shell(mi, mesh, bsdf)
+    shell = layer.mesh_shell(mi, mesh, bsdf)('cow_shell')
     sv = np.array(mi.traverse(shell)['vertex_positions']).reshape(-1, 3)
     h = np.linalg.norm(sv - v, axis=1)
     # T = +y world: T.N = n_y where the hair points out of the skin, else the minimum
@@ -84,6 +84,19 @@ def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
     assert np.allclose(np.array(mi.traverse(shell)['vertex_hair']), hair)
     spread = np.array(mi.traverse(shell)[layer.SPREAD])
     assert np.all(spread > 0.5) and np.all(np.isfinite(spread))
+
+
+def test_a_mesh_gets_its_layer_in_a_scene(variant_llvm_ad_rgb):
+    """End to end on a third-party mesh (combed, no UVs): the shell mesh carries the
+    fakefur_shell BSDF and S, and the scene renders."""
+    d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=16)
+    d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj', 'bsdf': d['ball']['bsdf']}
+    scene = fakefur_mi.load_dict(d)
+    shell = shell_of(scene)
+    assert shell.is_mesh() and str(shell.bsdf()).startswith('FakeFurShell')
+    assert shell.has_attribute(layer.SPREAD)
+    img = np.array(mi.render(scene, spp=2))
+    assert np.all(np.isfinite(img)) and img.max() > 0
 
 
 @pytest.mark.parametrize('bad, message', [
