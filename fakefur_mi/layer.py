@@ -21,7 +21,8 @@ import re
 
 import numpy as np
 
-from .model import LAYER_TZ_MIN
+from .bsdfs.fakefur import mesh_attributes
+from .model import LAYER_TZ_MIN, layer_height
 from .params import FakeFurError
 
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
@@ -106,14 +107,12 @@ def _vertex_interactions(mi, mesh, faces, normals):
 def coat_heights(mi, si, coat, count):
     """h = l max(T.N, z_min) of the coat at the interactions ``si`` (count,); NaN where
     si is not valid."""
-    import drjit as dr
     if isinstance(si, list):  # scalar variants
         return np.array([coat_heights(mi, one, coat, 1)[0] if one.is_valid() else np.nan
                          for one in si])
     valid = si.is_valid()
-    p = coat.fur_params(si, valid)
-    length = coat.m_textures['length'].eval_1(si, valid)
-    h = length * dr.maximum(p.tangent.z, LAYER_TZ_MIN)
+    p = coat.layer_params(si, valid)
+    h = layer_height(p.length, p.tangent.z)
     h = np.broadcast_to(np.array(h, dtype=np.float64), (count,)).copy()
     h[~np.array(valid)] = np.nan
     return h
@@ -163,8 +162,7 @@ def mesh_shell(mi, shape, coat):
     h = np.where(np.isnan(h), np.nanmedian(h), h)
     shell_v = (v + h[:, None] * n).astype(np.float32)
     spread = vertex_areas(shell_v, f) / np.maximum(vertex_areas(v, f), 1e-30)
-    attributes = [k for k in params.keys() if k.startswith(('vertex_', 'face_')) and k not in
-                  ('vertex_positions', 'vertex_normals', 'vertex_texcoords')]
+    attributes = mesh_attributes(mi, shape)
 
     def build(name, bsdf=None):
         props = mi.Properties()

@@ -208,13 +208,5 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
     scene[shape_key] = shape
     if len(kept):
         S.write(kept, curve, tangents)
-        hair = fur.get('hair_color', {'type': 'rgb', 'value': [0.637597, 0.287441, 0.177888]})
-        strand_bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents),
-                       'hair_color': hair, 'normalization': normalization}
-        for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
-            if k in fur:
-                strand_bsdf[k] = fur[k]
-        scene[shape_key + '_strands'] = {'type': 'linearcurve',
-                                         'filename': os.path.abspath(curve),
-                                         'bsdf': strand_bsdf}
+        scene[shape_key + '_strands'] = S.strands_shape(fur, curve, tangents, normalization)
     return scene, kept

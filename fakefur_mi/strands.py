@@ -22,6 +22,7 @@ import numpy as np
 from .lod import hybrid_scene  # noqa: F401  (the level-of-detail mode)
 
 BATCH = 1 << 21  # roots per Mitsuba call: bounds the JIT's memory
+DEFAULT_HAIR = (0.637597, 0.287441, 0.177888)  # fakefur's default hair colour, linear
 FAR = 30.0  # coverage rays start this far out: above the tallest hair even at 85 degrees
 
 
@@ -138,22 +139,30 @@ def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_
     shape['bsdf'] = {'type': 'diffuse',
                      'reflectance': {'type': 'rgb', 'value': list(kd_skin * skin_rgb)}}
     scene[shape_key] = shape
-    hair = fur.get('hair_color', {'type': 'rgb', 'value': [0.637597, 0.287441, 0.177888]})
     if bsdf == 'fakefur_strand':
-        strand_bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents_path),
-                       'hair_color': hair, 'normalization': normalization}
-        for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
-            if k in fur:
-                strand_bsdf[k] = fur[k]
+        scene[shape_key + '_strands'] = strands_shape(fur, curve_path, tangents_path,
+                                                      normalization)
     elif bsdf == 'hair':
-        strand_bsdf = {'type': 'hair', 'sigma_a': {'type': 'rgb',
-                                                   'value': hair_sigma_a(hair['value'])}}
+        hair = fur.get('hair_color', {'type': 'rgb', 'value': list(DEFAULT_HAIR)})
+        scene[shape_key + '_strands'] = {
+            'type': 'linearcurve', 'filename': os.path.abspath(curve_path),
+            'bsdf': {'type': 'hair', 'sigma_a': {'type': 'rgb',
+                                                 'value': hair_sigma_a(hair['value'])}}}
     else:
         raise ValueError(f'strand_scene: unknown strand bsdf "{bsdf}"')
-    scene[shape_key + '_strands'] = {'type': 'linearcurve',
-                                     'filename': os.path.abspath(curve_path),
-                                     'bsdf': strand_bsdf}
     return scene
+
+
+def strands_shape(fur, curve_path, tangents_path, normalization='goldman'):
+    """The ``linearcurve`` shape dict of strands written by ``write``, shaded by
+    ``fakefur_strand`` with the hair parameters of the fakefur dict ``fur``."""
+    hair = fur.get('hair_color', {'type': 'rgb', 'value': list(DEFAULT_HAIR)})
+    bsdf = {'type': 'fakefur_strand', 'tangents': os.path.abspath(tangents_path),
+            'hair_color': hair, 'normalization': normalization}
+    for k in ('kd', 'ks', 'exponent', 'reflect', 'transmit', 'specular_color'):
+        if k in fur:
+            bsdf[k] = fur[k]
+    return {'type': 'linearcurve', 'filename': os.path.abspath(curve_path), 'bsdf': bsdf}
 
 
 def measured_coverage(scene, view, half, rays, cells=8, seed=0):

@@ -365,9 +365,7 @@ def make_fakefur_class(mi):
                          'surface_cos_min', 'surface_cos_max'):
                 setattr(p, name, tx[name].eval_1(si, active))
             if self.m_use_geometry:
-                p.hair_area = model.hair_area(tx['length'].eval_1(si, active),
-                                              tx['radius_base'].eval_1(si, active),
-                                              tx['radius_tip'].eval_1(si, active))
+                self._geometry(p, si, active)
             else:
                 p.hair_area = tx['hair_area'].eval_1(si, active)
             p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
@@ -376,15 +374,20 @@ def make_fakefur_class(mi):
             return p
 
         def layer_params(self, si, active):
-            """What the fur layer needs at si: density, hair_area, tangent."""
-            tx = self.m_textures
+            """What the fur layer needs at si: density, the geometry trio and hair_area,
+            tangent (the coat has the trio: the layer is refused without it)."""
             p = model.FurParams()
-            p.density = tx['density'].eval_1(si, active)
-            p.hair_area = model.hair_area(tx['length'].eval_1(si, active),
-                                          tx['radius_base'].eval_1(si, active),
-                                          tx['radius_tip'].eval_1(si, active))
+            p.density = self.m_textures['density'].eval_1(si, active)
+            self._geometry(p, si, active)
             p.tangent = self._tangent(si, active)
             return p
+
+        def _geometry(self, p, si, active):
+            """p.length, p.radius_base, p.radius_tip at si and A_h = l (r_b + r_t)."""
+            tx = self.m_textures
+            for name in GEOMETRY_PARAMS:
+                setattr(p, name, tx[name].eval_1(si, active))
+            p.hair_area = model.hair_area(p.length, p.radius_base, p.radius_tip)
 
         def _tangent(self, si, active):
             t = self.m_tangent if self.m_tangent_tex is None else \

@@ -154,16 +154,13 @@ def make_shell_class(mi):
         def _layer_opacity(self, si, out, d, p, graze):
             """alpha of the chord from si along d to ``out``, where it leaves the layer."""
             q = self.m_coat.layer_params(out, graze)
-            tx = self.m_coat.m_textures
 
             def end(si_, params):
                 return model.LayerEnd(
                     t=si_.to_world(params.tangent), n=si_.sh_frame.n,
                     density=params.density, hair_area=params.hair_area,
-                    length=tx['length'].eval_1(si_, graze),
-                    radius_base=tx['radius_base'].eval_1(si_, graze),
-                    radius_tip=tx['radius_tip'].eval_1(si_, graze),
-                    spread=self.m_spread.eval_1(si_, graze))
+                    length=params.length, radius_base=params.radius_base,
+                    radius_tip=params.radius_tip, spread=self.m_spread.eval_1(si_, graze))
 
             tau = model.layer_depth(d, end(si, p), end(out, q), out.t + self.step(si))
             alpha = model.opacity(dr.select(graze, tau, 0.0), p.hair_count)
