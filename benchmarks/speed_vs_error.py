@@ -9,21 +9,23 @@ pixels. Fake fur converges to its own image, so its error stops at a floor; the
 script reports the time fake fur needs to come within 10 % of that floor and the
 time the strands need to reach the floor, by log-log interpolation.
 
-The fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
+Fake fur over curved skin (the coat's ``curved`` option, fakefur_mi.curvature), with
+the fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
 level-of-detail hybrid (fakefur_mi.lod: strands where hairs are resolved or in
-silhouette, fake fur for the rest of the density) are measured the same way:
+silhouette, fake fur for the rest of the density), both also over curved skin, are
+measured the same way:
 converged error over the object, away from the silhouette and in the silhouette
 band (the pixels from a layer height outside the skin's outline to a layer height
 inside it), render time, and strand memory.
 
 Two sweeps on the sphere (converged images both sides) show where fake fur stops
 being a stand-in: the coat's density (D A_h) and the camera distance (hairs per
-pixel), with the layer and the hybrid beside fake fur; the distance sweep also
+pixel), with curved skin, the layer and the hybrid beside fake fur; the distance sweep also
 gives the hybrid's seam, the error in its transition band (0.05 < w < 0.95)
 against the error on either side of it.
 
 Writes benchmarks/results/speed_vs_error.md and .png, sweeps.md and .png, and
-outline.png (strands, fake fur, fake fur with the layer, hybrid).
+outline.png (strands, fake fur, curved skin, with the layer, hybrid).
 
     .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--variant llvm_ad_rgb]
 """
@@ -164,12 +166,32 @@ def shape_mask(mi, sensor, shape, dilate=0):
     return grown(np.array(si.is_valid()).reshape(h, w), dilate)
 
 
-def layer_scene(case):
-    """The case's scene with the fur layer (the coat's ``shell`` option)."""
-    d = dict(case['scene'])
-    d[case['key']] = dict(d[case['key']])
-    d[case['key']]['bsdf'] = dict(d[case['key']]['bsdf'], shell=True)
+def coat_scene(scene, key, **options):
+    """``scene`` with its coat's options (``shell``, ``curved``) set."""
+    d = dict(scene)
+    d[key] = dict(d[key])
+    d[key]['bsdf'] = dict(d[key]['bsdf'], **options)
     return d
+
+
+def curved_scene(case):
+    """The case's scene over curved skin (the coat's ``curved`` option)."""
+    return coat_scene(case['scene'], case['key'], curved=True)
+
+
+def layer_scene(case):
+    """The case's scene with the fur layer (the coat's ``shell`` option), over curved
+    skin."""
+    return coat_scene(case['scene'], case['key'], shell=True, curved=True)
+
+
+def hybrid(mi, case, workdir):
+    """The level-of-detail hybrid over curved skin: (scene, kept roots)."""
+    import fakefur_mi
+    from fakefur_mi import lod
+    hybrid_dict, kept = lod.hybrid_scene(curved_scene(case), case['key'], workdir,
+                                         tangent=case['tangent'])
+    return fakefur_mi.load_dict(hybrid_dict), kept
 
 
 def silhouette_band(mi, case, layer):
@@ -224,15 +246,16 @@ def time_to_reach(times, errs, target):
     return float(t[i - 1] * (target / e[i - 1]) ** (1 / k)), False
 
 
+METHODS = ('fake fur', 'curved skin', 'curved + layer', 'hybrid')
+
+
 def run_case(mi, case, spps, ref_spp, workdir, repeats):
     import fakefur_mi
-    from fakefur_mi import lod
     scene_fake = mi.load_dict(case['scene'])
+    scene_curved = fakefur_mi.load_dict(curved_scene(case))
     scene_layer = fakefur_mi.load_dict(layer_scene(case))
     st, strand_dict, write_s = grow(mi, case, workdir)
-    hybrid_dict, kept = lod.hybrid_scene(case['scene'], case['key'], workdir,
-                                         tangent=case['tangent'])
-    scene_hybrid = mi.load_dict(hybrid_dict)
+    scene_hybrid, kept = hybrid(mi, case, workdir)
     t0 = time.perf_counter()
     scene_real = mi.load_dict(strand_dict)
     load_s = time.perf_counter() - t0
@@ -241,12 +264,12 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
         next(s for s in scene_layer.shapes() if s.id().endswith('_shell')))
     band, band_px = silhouette_band(mi, case, scene_layer)
     hpp = hairs_per_pixel(mi, case, scene_fake)
-    for s in (scene_fake, scene_layer, scene_real, scene_hybrid):  # compile the kernels
+    for s in (scene_fake, scene_curved, scene_layer, scene_real, scene_hybrid):  # compile
         timed_render(mi, s, 1, 0)
     ref, ref_s = timed_render(mi, scene_real, ref_spp, 10 ** 6)
     rows = []
-    for method, scene in (('fake fur', scene_fake), ('fake fur + layer', scene_layer),
-                          ('strands', scene_real)):
+    for method, scene in (('fake fur', scene_fake), ('curved skin', scene_curved),
+                          ('curved + layer', scene_layer), ('strands', scene_real)):
         for spp in spps:
             runs = [timed_render(mi, scene, spp, 1000 * spp + k) for k in range(repeats)]
             t = float(np.median([r[1] for r in runs]))
@@ -255,17 +278,26 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
     inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
     conv_spp = max(spps) * 4
     floors, images = {}, {'reference': ref}
-    for method, scene, seed in (('fake fur', scene_fake, 7), ('fake fur + layer', scene_layer, 8),
+    for method, scene, seed in (('fake fur', scene_fake, 7), ('curved skin', scene_curved, 10),
+                                ('curved + layer', scene_layer, 8),
                                 ('hybrid', scene_hybrid, 9)):
         img, _ = timed_render(mi, scene, conv_spp, seed)
         images[method] = img
         floors[method] = dict(all=errors(img, ref, mask), inner=errors(img, ref, inner),
                               band=errors(img, ref, band))
+    # the floor that no smooth model can pass: a coat of strands grown with another seed
+    # against the reference, its geometry's own per-pixel texture
+    _, other_dict, _ = grow(mi, case, workdir, seed=1)
+    other, _ = timed_render(mi, mi.load_dict(other_dict), conv_spp, 11)
+    floors['strands, another seed'] = dict(all=errors(other, ref, mask),
+                                           inner=errors(other, ref, inner),
+                                           band=errors(other, ref, band))
     # render time at equal spp (64), medians of alternating renders
-    times = {m: [] for m in ('fake fur', 'fake fur + layer', 'hybrid', 'strands')}
+    times = {m: [] for m in METHODS + ('strands',)}
     for k in range(repeats + 2):
-        for m, scene in (('fake fur', scene_fake), ('fake fur + layer', scene_layer),
-                         ('hybrid', scene_hybrid), ('strands', scene_real)):
+        for m, scene in (('fake fur', scene_fake), ('curved skin', scene_curved),
+                         ('curved + layer', scene_layer), ('hybrid', scene_hybrid),
+                         ('strands', scene_real)):
             times[m].append(timed_render(mi, scene, 64, 77 + k)[1])
     shell = next(s for s in scene_layer.shapes() if s.id().endswith('_shell'))
     shell_bytes = (shell.vertex_count() * 4 * (3 + 3 + 2 + 1) + shell.face_count() * 12
@@ -311,20 +343,18 @@ def sweep(mi, spp_fake, spp_real, workdir, quick):
 
 def sweep_point(mi, case, spp_fake, spp_real, workdir):
     import fakefur_mi
-    from fakefur_mi import lod
     scene_fake = mi.load_dict(case['scene'])
+    scene_curved = fakefur_mi.load_dict(curved_scene(case))
     scene_layer = fakefur_mi.load_dict(layer_scene(case))
     st, strand_dict, _ = grow(mi, case, workdir)
-    hybrid_dict, kept = lod.hybrid_scene(case['scene'], case['key'], workdir,
-                                         tangent=case['tangent'])
     scene_real = mi.load_dict(strand_dict)
-    scene_hybrid = mi.load_dict(hybrid_dict)
+    scene_hybrid, kept = hybrid(mi, case, workdir)
     mask = object_mask(mi, case['scene'], case['key'])
     inner_m = object_mask(mi, case['scene'], case['key'], dilate=-3)
     ref, _ = timed_render(mi, scene_real, spp_real, 3)
     e = {}
-    for name, scene, seed in (('', scene_fake, 4), ('layer_', scene_layer, 5),
-                              ('hybrid_', scene_hybrid, 6)):
+    for name, scene, seed in (('', scene_fake, 4), ('curved_', scene_curved, 7),
+                              ('layer_', scene_layer, 5), ('hybrid_', scene_hybrid, 6)):
         img, _ = timed_render(mi, scene, spp_fake, seed)
         for k, v in errors(img, ref, mask).items():
             e[name + k] = v
@@ -365,8 +395,8 @@ def plot(results, path):
     fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2))
     axes = np.atleast_1d(axes)
     for ax, (name, (rows, info, summary, _)) in zip(axes, results.items()):
-        for method, style in (('fake fur', 'o-'), ('fake fur + layer', '^-'),
-                              ('strands', 's-')):
+        for method, style in (('fake fur', 'o-'), ('curved skin', 'v-'),
+                              ('curved + layer', '^-'), ('strands', 's-')):
             r = [x for x in rows if x['method'] == method]
             ax.loglog([x['time'] for x in r], [x['ciede2000'] for x in r], style, label=method)
             for x in r:
@@ -396,8 +426,12 @@ def plot_sweeps(points, path):
         ax.semilogx(x, [p[2]['ciede2000'] for p in pts], 'o-', label='fake fur, whole sphere')
         ax.semilogx(x, [p[2]['inner_ciede2000'] for p in pts], 's--',
                     label='fake fur, away from the silhouette')
+        ax.semilogx(x, [p[2]['curved_ciede2000'] for p in pts], 'v-',
+                    label='curved skin, whole sphere')
+        ax.semilogx(x, [p[2]['curved_inner_ciede2000'] for p in pts], 'v--',
+                    label='curved skin, away from the silhouette')
         ax.semilogx(x, [p[2]['layer_ciede2000'] for p in pts], '^-',
-                    label='fake fur + layer, whole sphere')
+                    label='curved + layer, whole sphere')
         ax.semilogx(x, [p[2]['hybrid_ciede2000'] for p in pts], 'D-',
                     label='hybrid (lod), whole sphere')
         ax.axhline(1.0, color='gray', ls='--', lw=1, label='1 CIEDE2000')
@@ -411,17 +445,16 @@ def plot_sweeps(points, path):
     fig.savefig(path, dpi=110)
 
 
-OUTLINE_LEGEND = ('columns: strands (reference) | fake fur | fake fur + layer | hybrid; '
-                  'rows: sphere, Dachshund')
+OUTLINE_LEGEND = ('columns: strands (reference) | fake fur | curved skin | curved + layer | '
+                  'hybrid; rows: sphere, Dachshund')
 
 
 def outline_sheet(results, path):
-    """Per case: strands, fake fur, fake fur with the layer, the hybrid."""
+    """Per case: strands, fake fur, over curved skin, with the layer, the hybrid."""
     from fakefur_mi.images import hstack, label_image, tonemap, write_png
     panels = []
     for name, (_, _, _, imgs) in results.items():
-        panels.append(hstack([tonemap(imgs[k]) for k in ('reference', 'fake fur',
-                                                         'fake fur + layer', 'hybrid')]))
+        panels.append(hstack([tonemap(imgs[k]) for k in ('reference',) + METHODS]))
     widest = max(p.shape[1] for p in panels)
     sheet = np.concatenate([np.pad(p, ((0, 6), (0, widest - p.shape[1]), (0, 0)))
                             for p in panels])
@@ -437,17 +470,19 @@ def report_sweeps(sweeps, machine, path):
              f'Machine: {machine}. Generated by `benchmarks/speed_vs_error.py`. Converged '
              'fake fur (256 spp) against converged strands (512 spp), single scattering; '
              '"interior": the sphere eroded by 3 pixels, away from the silhouette. '
-             '"layer": fake fur with the fur layer past the skin (the coat\'s `shell`); '
-             '"hybrid": `fakefur_mi.lod` (strands where hairs are resolved or in '
+             '"fake fur": Goldman\'s flat skin; "curved": over curved skin (the coat\'s '
+             '`curved`); "layer": curved, with the fur layer past the skin (`shell`); '
+             '"hybrid": curved, `fakefur_mi.lod` (strands where hairs are resolved or in '
              'silhouette, fake fur for the rest of the density); its strands as a share of '
              'the full coat\'s (strand memory is proportional).', '',
              '| sweep | value | D A_h | hairs/pixel | strands | CIEDE2000 fake fur | '
-             'interior | fake fur + layer | interior | hybrid | interior | hybrid strands '
-             '(memory share) |',
-             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             'interior | curved | interior | curved + layer | interior | hybrid | interior | '
+             'hybrid strands (memory share) |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     for kind, v, e in sweeps:
         lines.append(f'| {kind} | {v:g} | {e["d_ah"]:.2f} | {e["hairs_per_pixel"]:.2f} | '
                      f'{e["strands"]:,} | {fmt(e["ciede2000"])} | {fmt(e["inner_ciede2000"])} | '
+                     f'{fmt(e["curved_ciede2000"])} | {fmt(e["curved_inner_ciede2000"])} | '
                      f'{fmt(e["layer_ciede2000"])} | {fmt(e["layer_inner_ciede2000"])} | '
                      f'{fmt(e["hybrid_ciede2000"])} | {fmt(e["hybrid_inner_ciede2000"])} | '
                      f'{e["kept"]:,} ({e["kept"] / e["strands"]:.1%}) |')
@@ -506,20 +541,26 @@ def report(results, machine, path):
                   f'away from the silhouette ({info["inner_px"]:,} px) and in the silhouette '
                   f'band ({info["band_px"]:,} px: a layer height, {info["band_k"]} px, '
                   'either side of the skin\'s outline); render time at 64 spp (medians of '
-                  f'{len(t)} alternating renders, one process); strand geometry.', '',
+                  f'{len(t)} alternating renders, one process); strand geometry. The last '
+                  'row is a coat of strands grown with another seed against the reference: '
+                  'its geometry\'s own texture, a floor for any smooth model.', '',
                   '| method | CIEDE2000 | interior | silhouette band | time @64 spp | '
                   'vs fake fur | strand geometry |',
                   '|---|---:|---:|---:|---:|---:|---:|']
-        mem = {'fake fur': 0, 'fake fur + layer': info['shell_bytes'],
+        mem = {'fake fur': 0, 'curved skin': 0, 'curved + layer': info['shell_bytes'],
                'hybrid': info['hybrid_bytes'], 'strands': info['strand_bytes']}
-        for m in ('fake fur', 'fake fur + layer', 'hybrid'):
+        for m in METHODS:
             fl = info['floors'][m]
             lines.append(f'| {m} | {fl["all"]["ciede2000"]:.2f} | {fl["inner"]["ciede2000"]:.2f} | '
                          f'{fl["band"]["ciede2000"]:.2f} | {t[m]:.3f} s | '
                          f'{t[m] / t["fake fur"]:.2f}x | {mem[m] / 2 ** 20:.1f} MiB'
-                         + (' (shell mesh)' if m == 'fake fur + layer' else '') + ' |')
+                         + (' (shell mesh)' if m == 'curved + layer' else '') + ' |')
         lines.append(f'| strands (reference) | - | - | - | {t["strands"]:.3f} s | '
                      f'{t["strands"] / t["fake fur"]:.2f}x | '
+                     f'{mem["strands"] / 2 ** 20:.1f} MiB |')
+        fl = info['floors']['strands, another seed']
+        lines.append(f'| strands grown with another seed | {fl["all"]["ciede2000"]:.2f} | '
+                     f'{fl["inner"]["ciede2000"]:.2f} | {fl["band"]["ciede2000"]:.2f} | - | - | '
                      f'{mem["strands"] / 2 ** 20:.1f} MiB |')
         lines.append('')
     with open(path, 'w') as fh:

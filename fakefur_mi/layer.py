@@ -22,6 +22,7 @@ import re
 import numpy as np
 
 from .bsdfs.fakefur import mesh_attributes
+from .curvature import with_curvature
 from .model import LAYER_TZ_MIN, layer_height
 from .params import FakeFurError
 
@@ -272,8 +273,10 @@ def volumetric(mi, integrator):
 
 def with_layer(scene):
     """``scene`` with a fur layer over each shape whose fakefur coat has ``shell``
-    (the same objects in a new scene); ``scene`` itself where none has."""
+    (the same objects in a new scene); ``scene`` itself where none has. Coats with
+    ``curved`` get their skin's curvature first (fakefur_mi.curvature)."""
     import mitsuba as mi
+    with_curvature(scene)
     pairs = coated(scene)
     if not pairs:
         return scene

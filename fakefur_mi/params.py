@@ -79,15 +79,19 @@ def default_text(name):
         return DEFAULT_TANGENT_SPACE
     if name == 'multiple_scattering':
         return 'true' if DEFAULT_MULTIPLE_SCATTERING else 'false'
-    if name == 'shell':
+    if name in ('shell', 'curved'):
         return 'false'
+    if name in ('curvature', 'curvature_shear'):
+        return '(0, 0, 0)'
     d = FLOAT_PARAMS[name].default
     return 'none' if d is None else f'{d:g}'
 
 
 ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent',
                                                           'tangent_space',
-                                                          'multiple_scattering', 'shell')
+                                                          'multiple_scattering', 'shell',
+                                                          'curved', 'curvature',
+                                                          'curvature_shear')
 
 
 class FakeFurError(ValueError):

@@ -22,7 +22,15 @@ def _dot(a, b):
 
 
 def alpha(v, t, prm):
-    """alpha(V) of MODEL.md."""
+    """alpha(V) of MODEL.md; over curved skin where prm has 'curvature_local', the
+    shape operator (k_xx, k_xy, k_yy) in the local frame (MODEL.md, "Curved skin")."""
+    if 'curvature_local' in prm:
+        kxx, kxy, kyy = prm['curvature_local']
+        q = np.maximum(v[..., 0] ** 2 + v[..., 1] ** 2, 1e-300)
+        kappa = np.where(q > 1e-14, (kxx * v[..., 0] ** 2 + 2 * kxy * v[..., 0] * v[..., 1]
+                                     + kyy * v[..., 1] ** 2) / q, 0.5 * (kxx + kyy))
+        x = curved_coverage(np.atleast_2d(v), t, prm, kappa, (kxx, kxy, kyy), nodes=400)
+        return _opacity(x, prm['hair_count'])
     cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
     sin_vt = np.sqrt(1.0 - cos_vt ** 2)
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -33,6 +41,81 @@ def alpha(v, t, prm):
     else:
         a = 1.0 - np.clip(1.0 - x / n, 0.0, 1.0) ** n
     return np.where(v[..., 2] > 0, a, 1.0)
+
+
+def normal_curvature(v, k):
+    """kappa along the tangential part of rows v (N, 3), k = (k_xx, k_xy, k_yy)."""
+    kxx, kxy, kyy = k
+    v = np.atleast_2d(v)
+    q = v[:, 0] ** 2 + v[:, 1] ** 2
+    with np.errstate(divide='ignore', invalid='ignore'):
+        kn = (kxx * v[:, 0] ** 2 + 2 * kxy * v[:, 0] * v[:, 1] + kyy * v[:, 1] ** 2) / q
+    return np.where(q > 1e-14, kn, 0.5 * (kxx + kyy))
+
+
+def curved_coverage(v, t, prm, kappa, k, nodes=4000):
+    """x(V) over curved skin (MODEL.md, "Curved skin") for rows of unit vectors v (N, 3),
+    ``kappa`` (N,) the normal curvature along each, ``k`` = (k_xx, k_xy, k_yy): built in
+    2D over each section's circle, the hair a straight line from the skin (its height
+    and slope tabulated along it, the table inverted by interpolation), the path a
+    straight line from the skin point (its height and the normal's turn under it from
+    the circle), the midpoint rule with ``nodes`` points."""
+    t = np.asarray(t, np.float64) / np.linalg.norm(t)
+    length = prm['length']
+    tz = max(t[2], 0.05)
+    kt = max(float(normal_curvature(t, k)[0]), 0.0)
+    # the hair: distance tau along it -> height above the skin and sin of its elevation
+    tau = np.linspace(0.0, length, 20001)
+    if kt > 0:
+        r = 1.0 / kt
+        rad = np.hypot(tau * math.sqrt(1 - tz * tz), r + tau * tz)
+        z_h = rad - r
+        sin_e = (r * tz + tau) / rad
+        sin_d = (r * t[2] + tau) / rad
+    else:
+        z_h, sin_e, sin_d = tau * tz, np.full_like(tau, tz), np.full_like(tau, t[2])
+    top = z_h[-1]
+    mean = 0.5 * (k[0] + k[2])
+    gauss = k[0] * k[2] - k[1] ** 2
+    tt = np.hypot(t[0], t[1])
+    t_az = np.array([t[0], t[1]]) / tt if tt > 1e-12 else np.array([0.0, 0.0])
+    out = np.empty(len(v))
+    for i, (vv, kv) in enumerate(zip(np.asarray(v, np.float64), np.maximum(kappa, 0))):
+        vt = np.array([vv[0], vv[1], 0.0])
+        q = np.linalg.norm(vt)
+        u = vt / q if q > 1e-12 else np.array([1.0, 0.0, 0.0])
+        w = np.cross([0.0, 0.0, 1.0], u)
+        if kv > 0:  # leaves the layer where |x - centre| = 1/kv + top
+            r = 1.0 / kv
+            b = r * vv[2]
+            s_exit = -b + math.sqrt(b * b + 2 * r * top + top * top)
+        else:
+            s_exit = top / vv[2]
+        s = (np.arange(nodes) + 0.5) / nodes * s_exit
+        if kv > 0:
+            d = np.stack([s * q, r + s * vv[2]], 1)  # in the section: (along u, along N)
+            rad = np.linalg.norm(d, axis=1)
+            z = rad - r
+            sb, cb = d[:, 0] / rad, d[:, 1] / rad
+        else:
+            z, sb, cb = s * vv[2], np.zeros(nodes), np.ones(nodes)
+        # V in the frame under the path: (u, w, N) turned by the normal's turn about w
+        v_loc = np.stack([cb * (vv @ u) - sb * vv[2], np.full(nodes, vv @ w),
+                          sb * (vv @ u) + cb * vv[2]], 1)
+        at = np.interp(z, z_h, tau)
+        se, sd = np.interp(z, z_h, sin_e), np.interp(z, z_h, sin_d)
+        cd = np.sqrt(np.maximum(1 - sd * sd, 0))
+        t_here = (np.outer(cd, t_az[0] * np.array([1.0, 0, 0]) + t_az[1] * np.array([0, 1.0, 0]))
+                  + np.outer(sd, [0.0, 0.0, 1.0])) if tt > 1e-12 else np.tile([0.0, 0, 1], (nodes, 1))
+        # t_here is in the local frame (x, y, N); v_loc in (u, w, N): bring it to (x, y, N)
+        v_xyz = np.outer(v_loc[:, 0], u) + np.outer(v_loc[:, 1], w) + np.outer(v_loc[:, 2], [0, 0, 1.0])
+        sin_vt = np.linalg.norm(np.cross(v_xyz, t_here), axis=1)
+        rb, rt = prm['radius_base'], prm['radius_tip']
+        taper = (rb + (rt - rb) * np.clip(at / length, 0, 1)) / (0.5 * (rb + rt))
+        thin = 1.0 / (1.0 + 2 * mean * z + gauss * z * z)
+        sigma = prm['density'] * prm['hair_area'] / length * sin_vt / se * taper * thin
+        out[i] = sigma.sum() * s_exit / nodes
+    return out
 
 
 def beta_integral(p):

@@ -76,6 +76,24 @@ Fake fur (:monosp:`fakefur`)
      (``fakefur_shell``; needs ``length``; ``path``/``prb`` become
      ``volpath``/``prbvolpath``). Mitsuba's own loaders cannot add a shape: there it
      does nothing. (Default: false)
+ * - curved
+   - |bool|
+   - Curved skin: the loaders (as for ``shell``) measure the skin's curvature (per
+     vertex on meshes, from the vertex normals; 1/R on spheres and cylinders) and give
+     it to ``curvature`` and ``curvature_shear``. Mitsuba's own loaders: nothing.
+     (Default: false)
+ * - curvature
+   - |vector| or |texture|
+   - The skin's shape operator in world space, its diagonal (K_xx, K_yy, K_zz), in
+     1 / scene units (a unit sphere: (1, 1, 1)): alpha(V) counts the hairs along the
+     path from the skin to the top of the layer over skin of that curvature, which
+     leaves the layer sooner than over flat skin, most at grazing (docs/MODEL.md,
+     "Curved skin"; needs ``length``). Zero is Goldman's flat skin. (Default: (0, 0, 0))
+   - |exposed|
+ * - curvature_shear
+   - |vector| or |texture|
+   - The rest of the shape operator, (K_yz, K_xz, K_xy). (Default: (0, 0, 0))
+   - |exposed|
  * - shadow
    - |float| or |texture|
    - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
@@ -230,13 +248,33 @@ def check_tangent_texture(mi, tex, space):
                    'meshes without UVs); per-vertex hair directions are world-space: give '
                    '<string name="tangent_space" value="world"/>')
         return name
+    check_three_channels(mi, tex, 'tangent')
+    return None
+
+
+def check_three_channels(mi, tex, name):
+    """Refuse a texture whose eval_3 Mitsuba does not implement (a checkerboard, say)."""
     try:
         tex.eval_3(dr.zeros(mi.SurfaceInteraction3f))
     except Exception:
-        raise FakeFurError(f'fakefur: "tangent" needs three components per point, and a '
-                           f'{cls} texture gives one; use a <vector>, an RGB bitmap or a '
-                           'mesh_attribute') from None
-    return None
+        raise FakeFurError(f'fakefur: "{name}" needs three components per point, and a '
+                           f'{tex.class_name()} texture gives one; use a <vector>, an RGB '
+                           'bitmap or a mesh_attribute') from None
+
+
+def vector_param(mi, props, name, default):
+    """(opaque Vector3f, None) for a 3-vector property, (None, texture) for a texture."""
+    t = props.get(name, default)
+    if isinstance(t, mi.Texture):
+        return None, t
+    try:
+        comps = [float(c) for c in t]
+    except (TypeError, ValueError):
+        comps = []
+    if len(comps) != 3:
+        raise FakeFurError(f'fakefur: "{name}" must be a 3-vector (<vector>, <rgb>) or a '
+                           f'texture, got {t!r}')
+    return dr.opaque(mi.Vector3f, comps), None
 
 
 def make_fakefur_class(mi):
@@ -300,26 +338,34 @@ def make_fakefur_class(mi):
             self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
                                  else dr.opaque(mi.Float, float(n)))
 
-            self.m_tangent_tex = None
-            self.m_tangent = None
-            self.m_tangent_attribute = None
-            t = props.get('tangent', DEFAULT_TANGENT)
-            if isinstance(t, mi.Texture):
-                self.m_tangent_tex = t
-                self.m_tangent_attribute = check_tangent_texture(mi, t,
-                                                                 self.m_tangent_space)
-            else:
-                try:
-                    comps = [float(c) for c in t]
-                except TypeError:
-                    comps = []
-                if len(comps) != 3:
-                    raise FakeFurError('fakefur: "tangent" must be a 3-vector (<vector>, '
-                                       f'<rgb>) or a texture, got {t!r}')
-                self.m_tangent = dr.opaque(mi.Vector3f, comps)
+            self.m_tangent, self.m_tangent_tex = vector_param(mi, props, 'tangent',
+                                                              DEFAULT_TANGENT)
+            self.m_tangent_attribute = (None if self.m_tangent_tex is None else
+                                        check_tangent_texture(mi, self.m_tangent_tex,
+                                                              self.m_tangent_space))
+            # curved skin (docs/MODEL.md): the world-space shape operator, or None (flat)
+            self.m_curved = bool(props.get('curved', False))
+            self.m_curvature = None
+            self.m_curvature_given = 'curvature' in props or 'curvature_shear' in props
+            if self.m_curvature_given:
+                self.set_curvature(*(vector_param(mi, props, name, (0.0, 0.0, 0.0))
+                                     for name in ('curvature', 'curvature_shear')))
 
             self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
             self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+
+        def set_curvature(self, diagonal, shear):
+            """Give the skin's shape operator: ``diagonal`` (K_xx, K_yy, K_zz) and
+            ``shear`` (K_yz, K_xz, K_xy), each a (vector, texture) pair as
+            vector_param returns (the loaders call this for ``curved``)."""
+            if not self.m_use_geometry:
+                raise FakeFurError('fakefur: "curvature" needs the layer\'s height, from '
+                                   'the hair length: give "length", "radius_base" and '
+                                   '"radius_tip" instead of "hair_area"')
+            for name, (_, tex) in zip(('curvature', 'curvature_shear'), (diagonal, shear)):
+                if tex is not None and tex.class_name() != 'MeshAttribute':
+                    check_three_channels(mi, tex, name)
+            self.m_curvature = (diagonal, shear)
 
         def check_shape(self, shape):
             """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
@@ -341,6 +387,11 @@ def make_fakefur_class(mi):
             callback.put('tangent', self.m_tangent_tex if self.m_tangent_tex is not None
                          else self.m_tangent, mi.ParamFlags.Differentiable)
             callback.put('hair_count', self.m_hair_count, mi.ParamFlags.NonDifferentiable)
+            if self.m_curvature is not None:
+                for name, (value, tex) in zip(('curvature', 'curvature_shear'),
+                                              self.m_curvature):
+                    callback.put(name, tex if tex is not None else value,
+                                 mi.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=[]):
             if 'hair_count' in keys or not keys:
@@ -351,6 +402,10 @@ def make_fakefur_class(mi):
                     dr.make_opaque(self.m_hair_count)
             if self.m_tangent is not None and ('tangent' in keys or not keys):
                 dr.make_opaque(self.m_tangent)
+            for name, (value, _) in zip(('curvature', 'curvature_shear'),
+                                        self.m_curvature or ()):
+                if value is not None and (name in keys or not keys):
+                    dr.make_opaque(value)
 
         def fur_params(self, si, active):
             """The textures' values at si (a namespace that model.eval_lobes reads);
@@ -371,7 +426,22 @@ def make_fakefur_class(mi):
             p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
             p.multiple_scattering = self.m_multiple_scattering
             p.tangent = self._tangent(si, active)
+            if self.m_curvature is not None:
+                p.curvature = self._curvature(si, active)
             return p
+
+        def _curvature(self, si, active):
+            """(k_xx, k_xy, k_yy): the world-space shape operator in si's shading frame."""
+            d, o = (value if tex is None else mi.Vector3f(tex.eval_3(si, active))
+                    for value, tex in self.m_curvature)
+
+            def apply(a):  # K a, K symmetric with diagonal d and (K_yz, K_xz, K_xy) = o
+                return mi.Vector3f(d.x * a.x + o.z * a.y + o.y * a.z,
+                                   o.z * a.x + d.y * a.y + o.x * a.z,
+                                   o.y * a.x + o.x * a.y + d.z * a.z)
+            s, t = si.sh_frame.s, si.sh_frame.t
+            ks = apply(s)
+            return dr.dot(s, ks), dr.dot(t, ks), dr.dot(t, apply(t))
 
         def layer_params(self, si, active):
             """What the fur layer needs at si: density, the geometry trio and hair_area,

@@ -1,0 +1,145 @@
+"""Curved skin: the skin's shape operator for the coats that ask for it (``curved``).
+
+Over curved skin a path from the skin leaves the fur layer sooner than over flat skin,
+most at grazing (docs/MODEL.md, "Curved skin"), so the coat's opacity needs the
+skin's curvature. :func:`with_curvature` gives it to every coat with ``curved``
+true: on triangle meshes per vertex, as two mesh attributes (``vertex_curvature``:
+K_xx, K_yy, K_zz; ``vertex_curvature_shear``: K_yz, K_xz, K_xy; the world-space
+shape operator estimated from the vertex normals), on spheres (I / R) and cylinders
+((I - a a^T) / r, a the axis) as constants, on other shapes zero (flat). The
+package's loaders (fakefur_mi.load_file / load_dict, the ``fakefur`` command, the fit
+and the live view) call it.
+"""
+
+import numpy as np
+
+from .params import FakeFurError
+
+DIAGONAL = 'vertex_curvature'
+SHEAR = 'vertex_curvature_shear'
+
+
+def vertex_normals(v, f):
+    """Area-weighted vertex normals of a mesh without its own."""
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+
+
+def shape_operator(v, f, n):
+    """Per-vertex world-space shape operators (V, 3, 3) of a triangle mesh with vertex
+    normals ``n``: on each face the 2x2 operator that maps its edges to the changes of
+    the normal along them (least squares over the three edges, as Rusinkiewicz 2004),
+    averaged over the faces around a vertex by area and projected into the vertex's
+    tangent plane. Positive where the mesh is convex (normals pointing outwards)."""
+    v = np.asarray(v, np.float64)
+    n = np.asarray(n, np.float64)
+    f = np.asarray(f, np.int64)
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    fn = np.cross(p1 - p0, p2 - p0)
+    area = 0.5 * np.linalg.norm(fn, axis=1)
+    fn /= np.maximum(2.0 * area, 1e-30)[:, None]
+    u = p1 - p0
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-30)
+    w = np.cross(fn, u)
+    a = np.zeros((len(f), 6, 3))
+    b = np.zeros((len(f), 6))
+    for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
+        e = v[f[:, j]] - v[f[:, i]]
+        dn = n[f[:, j]] - n[f[:, i]]
+        eu, ew = np.sum(e * u, 1), np.sum(e * w, 1)
+        # [eu ew 0; 0 eu ew] (k_uu, k_uw, k_ww) = (dn.u, dn.w)
+        a[:, 2 * k, 0], a[:, 2 * k, 1] = eu, ew
+        a[:, 2 * k + 1, 1], a[:, 2 * k + 1, 2] = eu, ew
+        b[:, 2 * k], b[:, 2 * k + 1] = np.sum(dn * u, 1), np.sum(dn * w, 1)
+    ata = np.einsum('fki,fkj->fij', a, a) + 1e-12 * np.eye(3)
+    atb = np.einsum('fki,fk->fi', a, b)
+    kuu, kuw, kww = np.linalg.solve(ata, atb[..., None])[..., 0].T
+    uu = np.einsum('fi,fj->fij', u, u)
+    ww = np.einsum('fi,fj->fij', w, w)
+    uw = np.einsum('fi,fj->fij', u, w)
+    kf = (kuu[:, None, None] * uu + kuw[:, None, None] * (uw + uw.transpose(0, 2, 1))
+          + kww[:, None, None] * ww) * area[:, None, None]
+    kv = np.zeros((len(v), 3, 3))
+    weight = np.zeros(len(v))
+    for k in range(3):
+        np.add.at(kv, f[:, k], kf)
+        np.add.at(weight, f[:, k], area)
+    kv /= np.maximum(weight, 1e-30)[:, None, None]
+    proj = np.eye(3)[None] - np.einsum('vi,vj->vij', n, n)
+    return proj @ kv @ proj
+
+
+def packed(k):
+    """(diagonal (..., 3), shear (..., 3)) of symmetric operators k (..., 3, 3)."""
+    k = 0.5 * (k + np.swapaxes(k, -1, -2))
+    return (np.stack([k[..., 0, 0], k[..., 1, 1], k[..., 2, 2]], -1),
+            np.stack([k[..., 1, 2], k[..., 0, 2], k[..., 0, 1]], -1))
+
+
+def constant_curvature(mi, shape):
+    """(diagonal, shear) float64 (3,) of a sphere (I / R), a cylinder ((I - a a^T) / r)
+    or any other shape that is not a mesh (zero: flat)."""
+    k = np.zeros((3, 3))
+    if shape.class_name() in ('Sphere', 'Cylinder'):
+        m = np.array(mi.traverse(shape)['to_world'].matrix, np.float64).reshape(4, 4)
+        radius = float(np.linalg.norm(m[:3, 0]))
+        k = np.eye(3) / radius
+        if shape.class_name() == 'Cylinder':
+            axis = m[:3, 2] / np.linalg.norm(m[:3, 2])
+            k -= np.outer(axis, axis) / radius
+    return packed(k)
+
+
+def mesh_curvature(mi, shape):
+    """Add the two curvature attributes to a mesh; the coat's (diagonal, shear) pair of
+    (None, mesh_attribute texture) that read them."""
+    params = mi.traverse(shape)
+    v = np.array(params['vertex_positions'], np.float64).reshape(-1, 3)
+    f = np.array(params['faces'], np.int64).reshape(-1, 3)
+    n = (np.array(params['vertex_normals'], np.float64).reshape(-1, 3)
+         if shape.has_vertex_normals() else vertex_normals(v, f))
+    diag, shear = packed(shape_operator(v, f, n))
+    for name, data in ((DIAGONAL, diag), (SHEAR, shear)):
+        if not shape.has_attribute(name):
+            shape.add_attribute(name, 3, data.astype(np.float32).ravel())
+    return tuple((None, mi.load_dict({'type': 'mesh_attribute', 'name': name}))
+                 for name in (DIAGONAL, SHEAR))
+
+
+def with_curvature(scene):
+    """Give each coat with ``curved`` (and no curvature of its own) its shape's
+    curvature; ``scene`` is changed in place and returned. A coat on several shapes
+    (Mitsuba's loaders merge identical ones) is refused if they are not all meshes or
+    not all of the same constant curvature."""
+    import drjit as dr
+    import mitsuba as mi
+    seen = {}
+    for shape in scene.shapes():
+        coat = shape.bsdf()
+        if not getattr(coat, 'm_curved', False) or coat.m_curvature_given:
+            continue
+        # a mesh with its vertices in reach (Mitsuba's rectangle is a mesh without: flat)
+        mesh = shape.is_mesh() and 'vertex_positions' in mi.traverse(shape).keys()
+        const = None if mesh else np.concatenate(constant_curvature(mi, shape))
+        if id(coat) in seen:  # the coat held in seen: its id stays its own
+            _, other, other_mesh, other_const = seen[id(coat)]
+            same = (mesh and other_mesh) or (not mesh and not other_mesh and np.allclose(
+                const, other_const, rtol=1e-6, atol=1e-9))
+            if not same:
+                raise FakeFurError(
+                    f'fakefur: the curved coat "{coat.id()}" is on shapes "{other}" and '
+                    f'"{shape.id()}" of different curvature (Mitsuba merges identical '
+                    'coats): give them coats that differ, or load with optimize=False')
+            if mesh:
+                mesh_curvature(mi, shape)  # the same textures read this mesh's own
+            continue
+        seen[id(coat)] = (coat, shape.id(), mesh, const)
+        if mesh:
+            coat.set_curvature(*mesh_curvature(mi, shape))
+        else:
+            coat.set_curvature(*((dr.opaque(mi.Vector3f, [float(c) for c in x]), None)
+                                 for x in (const[:3], const[3:])))
+    return scene

@@ -1,0 +1,343 @@
+"""Curved skin (docs/MODEL.md, "Curved skin"): the coat's opacity over a curved skin,
+the skin's curvature as the loaders measure it, and the opacity against strands."""
+
+import math
+import os
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import fakefur_numpy as F
+from helpers import point_interaction
+
+COAT = dict(density=41700.0, length=0.25, radius_base=1e-4, radius_tip=5e-5)
+
+
+def params(mi_, t, k, coat=COAT):
+    from fakefur_mi import model as M
+    p = M.FurParams()
+    for name, value in coat.items():
+        setattr(p, name, mi_.Float(value))
+    p.hair_area = M.hair_area(p.length, p.radius_base, p.radius_tip)
+    p.hair_count = mi_.Float(0.0)
+    p.tangent = M.reference_tangent(mi_.Vector3f(*[float(c) for c in t]))
+    p.curvature = None if k is None else tuple(mi_.Float(float(c)) for c in k)
+    return p
+
+
+def twin_prm(coat=COAT):
+    return dict(coat, hair_area=coat['length'] * (coat['radius_base'] + coat['radius_tip']),
+                hair_count=0)
+
+
+def hemisphere(rng, n):
+    v = rng.normal(size=(n, 3))
+    v[:, 2] = np.abs(v[:, 2])
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    v[:8] = [[math.sqrt(1 - z * z), 0.0, z] for z in (1e-3, 1e-2, 0.05, 0.2, 0.5, 0.8, 0.99, 1.0)]
+    return v
+
+
+TANGENTS = [(1, 1, 3), (1, 0.2, 0.3), (0.3, -1, 0.02), (0, 0, 1)]
+CURVATURES = [(1, 0, 1), (2.0, 0.5, 0.3), (-1, 0, 0.5), (4, 0, 0)]
+
+
+@pytest.mark.parametrize('t', TANGENTS)
+def test_curved_coverage_matches_the_geometry(variant_llvm_ad_rgb, t):
+    """The 6-point rule against the paths and hairs built over each section's circle
+    (tests/fakefur_numpy.py, 4000 points): sphere-like, saddle-free anisotropic,
+    partly concave, strongly curved; hair standing, tilted, lying in the skin."""
+    from fakefur_mi import model as M
+    v = hemisphere(np.random.default_rng(3), 200)
+    tn = np.array(t, np.float64) / np.linalg.norm(t)
+    for k in CURVATURES:
+        x = np.array(M.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), params(mi, t, k)))
+        ref = F.curved_coverage(v, tn, twin_prm(), F.normal_curvature(v, k), k)
+        np.testing.assert_allclose(x, ref, rtol=5e-4, err_msg=f'curvature {k}')
+        assert np.all(np.isfinite(x))
+
+
+def test_flat_skin_is_goldman(variant_llvm_ad_rgb):
+    """Zero curvature gives D A_h g(V) exactly, and the coat's eval is unchanged."""
+    from fakefur_mi import model as M
+    rng = np.random.default_rng(4)
+    v = hemisphere(rng, 300)
+    for t in TANGENTS:
+        p = params(mi, t, (0, 0, 0))
+        vv = mi.Vector3f(v.T.astype(np.float32))
+        x = np.array(M.curved_coverage(vv, p))
+        flat = np.array(M.coverage(vv, p.tangent, p.density, p.hair_area))
+        np.testing.assert_allclose(x, flat, rtol=2e-6)
+    base = dict(type='fakefur', length=0.25, radius_base=1e-4, radius_tip=5e-5,
+                density=30000.0, tangent=[1, 0.4, 0.5])
+    e, l = hemisphere(rng, 500), hemisphere(rng, 500)
+    f0 = bsdf_eval(mi.load_dict(base), e, l)
+    f1 = bsdf_eval(mi.load_dict(dict(base, curvature=[0, 0, 0], curvature_shear=[0, 0, 0])),
+                   e, l)
+    np.testing.assert_allclose(f1, f0, rtol=2e-6, atol=1e-9)
+
+
+def framed(e, n=(0.0, 0.0, 1.0)):
+    """Interactions with wi = e (local) in the frame of the world normal n."""
+    si = dr.zeros(mi.SurfaceInteraction3f, len(e))
+    si.sh_frame = mi.Frame3f(mi.Vector3f(*[float(c) for c in n]))
+    si.n = si.sh_frame.n
+    si.wi = mi.Vector3f(e.T.astype(np.float32))
+    return si
+
+
+def bsdf_eval(bsdf, e, l, n=(0.0, 0.0, 1.0)):
+    f = bsdf.eval(mi.BSDFContext(), framed(e, n), mi.Vector3f(l.T.astype(np.float32)))
+    f = np.array(f).reshape(-1, dr.width(f))
+    return np.broadcast_to(f, (f.shape[0], len(e))).T
+
+
+@pytest.mark.parametrize('multiple', [False, True])
+def test_eval_over_curved_skin_matches_numpy(variant_llvm_ad_rgb, multiple):
+    """The coat with a world-space shape operator against the float64 twin, its
+    alpha(E) and alpha(L) built over the sections' circles: the operator reaches the
+    shading frame of a tilted normal as K's quadratic form on the frame's axes."""
+    rng = np.random.default_rng(5)
+    kw = np.array([[1.2, 0.3, -0.2], [0.3, 0.4, 0.5], [-0.2, 0.5, 0.9]])
+    n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    d = dict(type='fakefur', length=0.25, radius_base=1e-4, radius_tip=5e-5,
+             density=30000.0, tangent=[1, 0.4, 0.5], hair_count=0,
+             multiple_scattering=multiple,
+             curvature=[kw[0, 0], kw[1, 1], kw[2, 2]],
+             curvature_shear=[kw[1, 2], kw[0, 2], kw[0, 1]])
+    bsdf = mi.load_dict(d)
+    frame = mi.Frame3f(mi.Vector3f(*[float(c) for c in n]))
+    s, t = (np.array(a, np.float64).ravel() for a in (frame.s, frame.t))
+    prm = dict(F.DEFAULTS, density=30000.0, length=0.25, radius_base=1e-4, radius_tip=5e-5,
+               hair_area=0.25 * 1.5e-4, tangent=(1, 0.4, 0.5), hair_count=0,
+               multiple_scattering=multiple,
+               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t))
+    e, l = hemisphere(rng, 300), hemisphere(rng, 300)
+    ref = F.eval_fakefur(e, l, prm)
+    np.testing.assert_allclose(bsdf_eval(bsdf, e, l, n), ref, rtol=1e-3, atol=1e-6)
+    flat = F.eval_fakefur(e, l, {k: v for k, v in prm.items() if k != "curvature_local"})
+    assert np.max(np.abs(flat - ref) / np.maximum(ref, 1e-6)) > 0.02  # the test sees the curvature
+
+
+# -- the skin's curvature, as the loaders measure it ------------------------------------
+
+def uv_sphere(radius, n_theta=48, n_phi=96):
+    """A closed UV-sphere mesh (vertices, faces, outward normals)."""
+    th = np.linspace(0, np.pi, n_theta + 1)[1:-1]
+    ph = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing='ij')
+    n = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1).reshape(-1, 3)
+    n = np.vstack([n, [[0, 0, 1], [0, 0, -1]]])
+    top, bottom = len(n) - 2, len(n) - 1
+    f = []
+    for i in range(n_theta - 2):
+        for j in range(n_phi):
+            a, b = i * n_phi + j, i * n_phi + (j + 1) % n_phi
+            c, d = a + n_phi, b + n_phi
+            f += [(a, c, b), (b, c, d)]
+    for j in range(n_phi):
+        f.append((top, j, (j + 1) % n_phi))
+        last = (n_theta - 2) * n_phi
+        f.append((bottom, last + (j + 1) % n_phi, last + j))
+    return radius * n, np.array(f), n
+
+
+def tube(radius, half, n_z=24, n_phi=96):
+    """An open cylinder mesh along z."""
+    z = np.linspace(-half, half, n_z)
+    ph = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
+    Z, P = np.meshgrid(z, ph, indexing='ij')
+    n = np.stack([np.cos(P), np.sin(P), np.zeros_like(P)], -1).reshape(-1, 3)
+    v = n * radius + np.stack([0 * Z, 0 * Z, Z], -1).reshape(-1, 3)
+    f = []
+    for i in range(n_z - 1):
+        for j in range(n_phi):
+            a, b = i * n_phi + j, i * n_phi + (j + 1) % n_phi
+            f += [(a, b, a + n_phi), (b, b + n_phi, a + n_phi)]
+    return v, np.array(f), n
+
+
+def quadratic_form(k, d):
+    return np.einsum('vi,vij,vj->v', d, k, d) / np.einsum('vi,vi->v', d, d)
+
+
+def test_shape_operator_of_a_sphere_and_a_cylinder():
+    from fakefur_mi.curvature import packed, shape_operator
+    rng = np.random.default_rng(6)
+    v, f, n = uv_sphere(2.0)
+    k = shape_operator(v, f, n)
+    d = np.cross(n, rng.normal(size=n.shape))  # random tangent directions
+    np.testing.assert_allclose(quadratic_form(k, d), 0.5, rtol=0.02)
+    np.testing.assert_allclose(np.einsum('vij,vj->vi', k, n), 0.0, atol=1e-9)  # tangential
+    diag, shear = packed(k)
+    np.testing.assert_allclose(diag[:, 0] + diag[:, 1] + diag[:, 2], 1.0, rtol=0.02)
+    v, f, n = tube(0.5, 1.0)
+    k = shape_operator(v, f, n)
+    inner = np.abs(v[:, 2]) < 0.9  # away from the open ends
+    around = np.cross([0.0, 0.0, 1.0], n)
+    along = np.tile([0.0, 0.0, 1.0], (len(n), 1))
+    np.testing.assert_allclose(quadratic_form(k, around)[inner], 2.0, rtol=0.01)
+    np.testing.assert_allclose(quadratic_form(k, along)[inner], 0.0, atol=0.01)
+    # a surface with its normals flipped is concave: the operator changes sign
+    np.testing.assert_allclose(quadratic_form(shape_operator(v, f, -n), around)[inner], -2.0,
+                               rtol=0.01)
+
+
+def write_obj(path, v, f, n):
+    with open(path, 'w') as out:
+        for p in v:
+            out.write('v %.8f %.8f %.8f\n' % tuple(p))
+        for q in n:
+            out.write('vn %.8f %.8f %.8f\n' % tuple(q))
+        for a, b, c in f + 1:
+            out.write(f'f {a}//{a} {b}//{b} {c}//{c}\n')
+
+
+def curved_coat(**kw):
+    d = dict(type='fakefur', length=0.1, radius_base=1e-4, radius_tip=5e-5, density=1000.0,
+             curved=True)
+    d.update(kw)
+    return d
+
+
+def test_loaders_give_each_coat_its_skin_curvature(variant_llvm_ad_rgb, tmp_path):
+    """``curved``: spheres I/R, cylinders (I - a a^T)/r, meshes per vertex (two mesh
+    attributes, read by the coat), flat shapes nothing; a given curvature is kept."""
+    import fakefur_mi
+    v, f, n = uv_sphere(1.5, 24, 48)
+    write_obj(tmp_path / 'ball.obj', v, f, n)
+    scene = fakefur_mi.load_dict({
+        'type': 'scene',
+        'ball': {'type': 'sphere', 'radius': 2.0, 'bsdf': curved_coat()},
+        'can': {'type': 'cylinder', 'radius': 0.5,
+                'to_world': mi.ScalarTransform4f().rotate([1, 0, 0], 90),
+                'bsdf': curved_coat(density=999.0)},  # identical coats would be merged
+        'mesh': {'type': 'obj', 'filename': str(tmp_path / 'ball.obj'),
+                 'bsdf': curved_coat(density=997.0)},
+        'plane': {'type': 'rectangle', 'bsdf': curved_coat(density=998.0)},
+        'twin': {'type': 'sphere', 'radius': 2.0, 'to_world': mi.ScalarTransform4f().translate(
+            [5, 0, 0]), 'bsdf': curved_coat()},  # merged with ball's coat: same curvature
+        'given': {'type': 'sphere', 'bsdf': curved_coat(curvature=[3, 3, 3])},
+        'plain': {'type': 'sphere', 'bsdf': curved_coat(curved=False)},
+    })
+    shapes = {s.id(): s for s in scene.shapes()}
+    p = mi.traverse(scene)
+    np.testing.assert_allclose(np.array(p['ball.bsdf.curvature']).ravel(), [0.5] * 3, rtol=1e-6)
+    np.testing.assert_allclose(np.array(p['ball.bsdf.curvature_shear']).ravel(), 0, atol=1e-7)
+    # the cylinder's axis turned to -y: (I - y y^T) / 0.5
+    np.testing.assert_allclose(np.array(p['can.bsdf.curvature']).ravel(), [2, 0, 2], atol=1e-5)
+    np.testing.assert_allclose(np.array(p['plane.bsdf.curvature']).ravel(), 0, atol=1e-7)
+    np.testing.assert_allclose(np.array(p['given.bsdf.curvature']).ravel(), [3] * 3)
+    assert 'plain.bsdf.curvature' not in p
+    mesh = shapes['mesh']
+    assert mesh.has_attribute('vertex_curvature') and mesh.has_attribute('vertex_curvature_shear')
+    # the coat reads them: the normal curvature at points of the mesh is 1/1.5
+    si = mi.load_dict({'type': 'scene', 'm': mesh}).ray_intersect(
+        mi.Ray3f(mi.Point3f(np.array([[0.3, -3, 0.2], [-0.5, -3, -0.4]], np.float32).T),
+                 mi.Vector3f(0, 1, 0)))
+    k = mesh.bsdf()._curvature(si, si.is_valid())
+    np.testing.assert_allclose(np.array(k[0]), 1 / 1.5, rtol=0.03)
+    np.testing.assert_allclose(np.array(k[2]), 1 / 1.5, rtol=0.03)
+    np.testing.assert_allclose(np.array(k[1]), 0.0, atol=0.02)
+
+
+@pytest.mark.parametrize('scene,message', [
+    ({'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur', 'curved': True}}},
+     'needs the layer\'s height'),
+    ({'ball': {'type': 'sphere', 'bsdf': {'type': 'ref', 'id': 'coat'}},
+      'ball2': {'type': 'sphere', 'radius': 2.0, 'bsdf': {'type': 'ref', 'id': 'coat'}}},
+     'of different curvature'),
+    ({'ball': {'type': 'sphere', 'bsdf': curved_coat(curvature=2.0)}},
+     '"curvature" must be a 3-vector'),
+    ({'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur', 'curvature': [1, 1, 1]}}},
+     '"curvature" needs the layer\'s height'),
+])
+def test_curvature_bad_input(variant_llvm_ad_rgb, scene, message):
+    import fakefur_mi
+    d = {'type': 'scene', 'coat': curved_coat()}
+    d.update(scene)
+    with pytest.raises(Exception, match=message):  # Mitsuba wraps errors from plugins
+        fakefur_mi.load_dict(d)
+
+
+def test_every_variant_evaluates_it(variants_all_rgb):
+    """scalar_rgb and the JIT variants give the twin's value, and traverse hands Mitsuba
+    its own types (the scalar variants take nothing else)."""
+    d = curved_coat(curved=False, curvature=[1.0, 0.5, 2.0], curvature_shear=[0.1, 0.2, 0.3],
+                    hair_count=0)
+    kw = np.array([[1.0, 0.3, 0.2], [0.3, 0.5, 0.1], [0.2, 0.1, 2.0]])  # the same K
+    bsdf = mi.load_dict(d)
+    params = mi.traverse(bsdf)
+    assert isinstance(params['curvature'], mi.Vector3f)
+    assert isinstance(params['curvature_shear'], mi.Vector3f)
+    frame = mi.Frame3f(mi.Vector3f(0.0, 0.0, 1.0))
+    s, t = (np.array([float(c[0]) if hasattr(c, '__len__') else float(c) for c in a])
+            for a in (frame.s, frame.t))
+    prm = dict(F.DEFAULTS, density=1000.0, length=0.1, radius_base=1e-4, radius_tip=5e-5,
+               hair_area=0.1 * 1.5e-4, hair_count=0,
+               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t))
+    e = np.array([[0.6, 0.1, 0.2], [0.1, -0.3, 0.9]])
+    l = np.array([[-0.3, 0.5, 0.4], [0.7, 0.2, 0.1]])
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    l /= np.linalg.norm(l, axis=1, keepdims=True)
+    ref = F.eval_fakefur(e, l, prm)
+    for i in range(2):
+        si = point_interaction(e[i])
+        f = bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*[float(c) for c in l[i]]))
+        got = np.array([float(f[k][0]) if hasattr(f[k], '__len__') else float(f[k])
+                        for k in range(3)])
+        np.testing.assert_allclose(got, ref[i], rtol=1e-3, atol=1e-7)
+
+
+# -- against strands -----------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def strand_sphere(tmp_path_factory):
+    from conftest import set_variant_or_skip
+    set_variant_or_skip('llvm_ad_rgb')
+    from fakefur_mi import strands as S
+    tmp = tmp_path_factory.mktemp('curved')
+    st = S.grow(mi.load_dict({'type': 'sphere'}), COAT_STRANDS['density'],
+                COAT_STRANDS['length'], 1e-4, 5e-5, seed=0, tangent=TILT)
+    S.write(st, str(tmp / 'c.txt'), str(tmp / 'c.npy'))
+    return str(tmp / 'c.txt')
+
+
+COAT_STRANDS = dict(density=13344.0, length=0.25, radius_base=1e-4, radius_tip=5e-5)
+TILT = (1.0, 1.0, 0.51)  # T.z = 0.34: long hair lying low, as on the Dachshund
+
+
+def test_opacity_over_a_sphere_matches_strands(variant_llvm_ad_rgb, strand_sphere):
+    """The fraction of parallel rays that meet a strand before the skin of a unit sphere
+    under long, low hair (D A_h = 0.5, l = 0.25, T.z = 0.34), binned by E.z, against
+    the curved coat's mean alpha(E) at the same skin points: within 0.01 where
+    E.z >= 0.2 and 0.02 below (measured: 0.012-0.017 too opaque at grazing, where the
+    path crosses a long arc of the layer and the model keeps the skin point's hair
+    direction for all of it, while the sphere's hair field turns along the arc),
+    where Goldman's flat skin is 0.04 to 0.2 too opaque."""
+    from fakefur_mi import model as M
+    scene = mi.load_dict({'type': 'scene', 'c': {'type': 'linearcurve',
+                                                 'filename': strand_sphere},
+                          's': {'type': 'sphere'}})
+    skin = mi.load_dict({'type': 'scene', 's': {'type': 'sphere'}})
+    rng = np.random.default_rng(0)
+    n = 1_000_000
+    r = np.sqrt(rng.random(n)) * 0.998
+    ph = rng.random(n) * 2 * np.pi
+    o = np.stack([r * np.cos(ph), np.full(n, -5.0), r * np.sin(ph)], 1).astype(np.float32)
+    ray = mi.Ray3f(mi.Point3f(o.T), mi.Vector3f(0, 1, 0))
+    si = skin.ray_intersect(ray)
+    hit = np.array(scene.ray_intersect(ray).t) < np.array(si.t) * (1 - 1e-6)
+    e = si.to_local(-ray.d)
+    curved = np.array(M.fur_opacity(e, params(mi, TILT, (1, 0, 1), COAT_STRANDS)))
+    flat = np.array(M.fur_opacity(e, params(mi, TILT, None, COAT_STRANDS)))
+    ez = np.array(e.z)
+    for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, 0.7), (0.7, 1.01)):
+        m = (ez >= lo) & (ez < hi)
+        measured = hit[m].mean()
+        se = math.sqrt(measured * (1 - measured) / m.sum())
+        tol = 0.01 if lo >= 0.2 else 0.02
+        assert abs(curved[m].mean() - measured) < tol, (lo, hi, curved[m].mean(), measured, se)
+        assert flat[m].mean() - measured > 0.03, (lo, hi, flat[m].mean(), measured)
