@@ -341,3 +341,35 @@ def test_opacity_over_a_sphere_matches_strands(variant_llvm_ad_rgb, strand_spher
         tol = 0.01 if lo >= 0.2 else 0.02
         assert abs(curved[m].mean() - measured) < tol, (lo, hi, curved[m].mean(), measured, se)
         assert flat[m].mean() - measured > 0.03, (lo, hi, flat[m].mean(), measured)
+
+
+def test_gradient_over_curved_skin_matches_finite_differences(variant_llvm_ad_rgb):
+    """prb's gradient of a curved coat's image with respect to the density, against
+    central differences of renders with the same seed (the curved count is
+    differentiable in the coat's textures)."""
+    import fakefur_mi
+
+    def scene(density):
+        return fakefur_mi.load_dict({
+            'type': 'scene', 'integrator': {'type': 'prb', 'max_depth': 2},
+            'sensor': {'type': 'perspective', 'fov': 30,
+                       'to_world': mi.ScalarTransform4f().look_at(
+                           origin=[0, -4.5, 0], target=[0, 0, 0], up=[0, 0, 1]),
+                       'film': {'type': 'hdrfilm', 'width': 32, 'height': 32}},
+            'ball': {'type': 'sphere', 'bsdf': curved_coat(density=density, length=0.25,
+                                                           hair_count=0)},
+            'ambient': {'type': 'constant', 'radiance': 1.0}})
+
+    s = scene(10000.0)
+    p = mi.traverse(s)
+    key = 'ball.bsdf.density.value'
+    dr.enable_grad(p[key])
+    p.update()
+    dr.backward(dr.mean(mi.render(s, p, spp=256, seed=1), axis=None))
+    grad = float(dr.grad(p[key])[0])
+
+    def mean(density):
+        return float(dr.mean(mi.render(scene(density), spp=256, seed=1), axis=None).array[0])
+
+    fd = (mean(10500.0) - mean(9500.0)) / 1000.0
+    assert grad < 0 and abs(grad / fd - 1) < 0.02, (grad, fd)
