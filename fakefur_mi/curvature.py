@@ -19,13 +19,20 @@ DIAGONAL = 'vertex_curvature'
 SHEAR = 'vertex_curvature_shear'
 
 
-def vertex_normals(v, f):
-    """Area-weighted vertex normals of a mesh without its own."""
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+def mesh_arrays(mi, shape):
+    """(vertices (V, 3), faces (F, 3), unit vertex normals (V, 3)) of a triangle mesh,
+    float64; the normals area-weighted from the faces where the mesh has none."""
+    params = mi.traverse(shape)
+    v = np.array(params['vertex_positions'], np.float64).reshape(-1, 3)
+    f = np.array(params['faces'], np.int64).reshape(-1, 3)
+    if shape.has_vertex_normals():
+        n = np.array(params['vertex_normals'], np.float64).reshape(-1, 3)
+    else:
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n = np.zeros_like(v)
+        for k in range(3):
+            np.add.at(n, f[:, k], fn)
+    return v, f, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
 
 
 def shape_operator(v, f, n):
@@ -96,12 +103,7 @@ def constant_curvature(mi, shape):
 def mesh_curvature(mi, shape):
     """Add the two curvature attributes to a mesh; the coat's (diagonal, shear) pair of
     (None, mesh_attribute texture) that read them."""
-    params = mi.traverse(shape)
-    v = np.array(params['vertex_positions'], np.float64).reshape(-1, 3)
-    f = np.array(params['faces'], np.int64).reshape(-1, 3)
-    n = (np.array(params['vertex_normals'], np.float64).reshape(-1, 3)
-         if shape.has_vertex_normals() else vertex_normals(v, f))
-    diag, shear = packed(shape_operator(v, f, n))
+    diag, shear = packed(shape_operator(*mesh_arrays(mi, shape)))
     for name, data in ((DIAGONAL, diag), (SHEAR, shear)):
         if not shape.has_attribute(name):
             shape.add_attribute(name, 3, data.astype(np.float32).ravel())

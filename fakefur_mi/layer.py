@@ -22,7 +22,7 @@ import re
 import numpy as np
 
 from .bsdfs.fakefur import mesh_attributes
-from .curvature import with_curvature
+from .curvature import mesh_arrays, with_curvature
 from .model import LAYER_TZ_MIN, layer_height
 from .params import FakeFurError
 
@@ -146,16 +146,8 @@ def mesh_shell(mi, shape, coat):
     """A function (name, bsdf=None) -> mesh that builds the shell: ``shape`` offset along
     its vertex normals by the coat's h, with its faces, UVs and mesh attributes, and S."""
     params = mi.traverse(shape)
-    v = np.array(params['vertex_positions'], dtype=np.float64).reshape(-1, 3)
-    f = np.array(params['faces'], dtype=np.uint32).reshape(-1, 3)
-    if shape.has_vertex_normals():
-        n = np.array(params['vertex_normals'], dtype=np.float64).reshape(-1, 3)
-    else:  # area-weighted face normals
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        n = np.zeros_like(v)
-        for k in range(3):
-            np.add.at(n, f[:, k], fn)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    v, f, n = mesh_arrays(mi, shape)
+    f = f.astype(np.uint32)
     h = coat_heights(mi, _vertex_interactions(mi, shape, f, n), coat, len(v))
     if np.all(np.isnan(h)):
         raise FakeFurError(f'fakefur: cannot find the skin of shape "{shape.id()}" under its '
