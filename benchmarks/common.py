@@ -5,9 +5,11 @@ module from its own folder; every figure it prints is a ratio or a median from
 one run on one machine, and ``machine()`` names that machine.
 """
 
+import contextlib
 import math
 import os
 import platform
+import shutil
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -31,6 +33,17 @@ def set_up(variant='llvm_ad_rgb'):
     mi.set_variant(variant)
     import fakefur_mi  # noqa: F401  (registers fakefur)
     return mi
+
+
+@contextlib.contextmanager
+def scratch(name):
+    """A folder under benchmarks/results for a run's strand files, removed after."""
+    path = os.path.join(RESULTS, name)
+    os.makedirs(path, exist_ok=True)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def machine():

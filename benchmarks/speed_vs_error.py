@@ -39,7 +39,7 @@ import time
 
 import numpy as np
 
-from common import sphere_scene
+from common import scratch, sphere_scene
 from fakefur_mi.layer import own_key
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -578,33 +578,29 @@ def main():
     from fakefur_mi.scene import set_variant
     variant = set_variant(args.variant)
     os.makedirs(OUT, exist_ok=True)
-    workdir = os.path.join(OUT, 'strands')
-    os.makedirs(workdir, exist_ok=True)
     spps = [1, 2, 4, 8, 16, 32, 64] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128]
     ref_spp = 1024 if args.quick else 2048
     machine = (f'{platform.machine()} {os.cpu_count()} cores, {platform.system()}, '
                f'Mitsuba {mi.__version__} {variant}')
-    if not args.sweeps_only:
-        cases = {'sphere': single(sphere_case(mi, 41700.0)),
-                 'dachshund': single(dachshund_case(mi))}
-        results = {}
-        for name, case in cases.items():
-            print(f'{name}: ...', file=sys.stderr)
-            results[name] = run_case(mi, case, spps, ref_spp, workdir, repeats=3)
-            imgs = results[name][3]
-            write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
-            write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake fur']))
-        plot(results, os.path.join(OUT, 'speed_vs_error.png'))
-        outline_sheet(results, os.path.join(OUT, 'outline.png'))
-        report(results, machine, os.path.join(OUT, 'speed_vs_error.md'))
-        print(open(os.path.join(OUT, 'speed_vs_error.md')).read())
-    points = sweep(mi, 256, 256 if args.quick else 512, workdir, args.quick)
-    plot_sweeps(points, os.path.join(OUT, 'sweeps.png'))
-    report_sweeps(points, machine, os.path.join(OUT, 'sweeps.md'))
-    print(open(os.path.join(OUT, 'sweeps.md')).read())
-    for f in os.listdir(workdir):
-        os.remove(os.path.join(workdir, f))
-    os.rmdir(workdir)
+    with scratch('strands') as workdir:
+        if not args.sweeps_only:
+            cases = {'sphere': single(sphere_case(mi, 41700.0)),
+                     'dachshund': single(dachshund_case(mi))}
+            results = {}
+            for name, case in cases.items():
+                print(f'{name}: ...', file=sys.stderr)
+                results[name] = run_case(mi, case, spps, ref_spp, workdir, repeats=3)
+                imgs = results[name][3]
+                write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
+                write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake fur']))
+            plot(results, os.path.join(OUT, 'speed_vs_error.png'))
+            outline_sheet(results, os.path.join(OUT, 'outline.png'))
+            report(results, machine, os.path.join(OUT, 'speed_vs_error.md'))
+            print(open(os.path.join(OUT, 'speed_vs_error.md')).read())
+        points = sweep(mi, 256, 256 if args.quick else 512, workdir, args.quick)
+        plot_sweeps(points, os.path.join(OUT, 'sweeps.png'))
+        report_sweeps(points, machine, os.path.join(OUT, 'sweeps.md'))
+        print(open(os.path.join(OUT, 'sweeps.md')).read())
 
 
 if __name__ == '__main__':
