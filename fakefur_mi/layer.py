@@ -165,12 +165,14 @@ def mesh_shell(mi, shape, coat):
         m = mi.Mesh(name, len(v), len(f), props, has_vertex_normals=True,
                     has_vertex_texcoords=shape.has_vertex_texcoords())
         mp = mi.traverse(m)
-        mp['vertex_positions'] = mi.Float(shell_v.ravel())
-        mp['vertex_normals'] = mi.Float(n.astype(np.float32).ravel())
-        mp['faces'] = mi.UInt32(f.ravel())
+        # the parameters' own array types (Dr.Jit's scalar arrays in scalar variants)
+        floats, ints = type(mp['vertex_positions']), type(mp['faces'])
+        mp['vertex_positions'] = floats(shell_v.ravel())
+        mp['vertex_normals'] = floats(n.astype(np.float32).ravel())
+        mp['faces'] = ints(f.ravel())
         if shape.has_vertex_texcoords():
-            mp['vertex_texcoords'] = mi.Float(np.array(params['vertex_texcoords'],
-                                                       dtype=np.float32))
+            mp['vertex_texcoords'] = floats(np.array(params['vertex_texcoords'],
+                                                     dtype=np.float32))
         mp.update()
         for key in attributes:
             data = np.array(params[key], dtype=np.float32)

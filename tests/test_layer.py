@@ -434,10 +434,24 @@ def test_xml_layer_error_is_one_line(variant_llvm_ad_rgb, tmp_path):
     assert '\n' not in str(e.value)
 
 
-def test_scalar_variant_renders_the_layer(variant_scalar_rgb):
-    scene = fakefur_mi.load_dict(sphere_scene(coat(), res=8))
+@pytest.mark.parametrize('kind', ['sphere', 'mesh'])
+def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind):
+    """In scalar variants too, over a sphere and over a mesh (the cow: its shell built
+    from Dr.Jit's scalar arrays, the skin found under it by the ray-triangle test of
+    the face under the shell's, then a trace)."""
+    d = sphere_scene(coat(), res=8)
+    if kind == 'mesh':
+        d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=8)
+        d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj',
+                     'bsdf': d['ball']['bsdf']}
+    scene = fakefur_mi.load_dict(d)
+    shell = shell_of(scene)
+    assert shell.is_mesh() == (kind == 'mesh')
+    if kind == 'mesh':
+        assert shell.face_count() == next(s for s in scene.shapes()
+                                          if s.id() == 'ball').face_count()
     img = np.array(mi.render(scene, spp=2))
-    assert img.shape[:2] == (8, 8) and np.all(np.isfinite(img))
+    assert img.shape[:2] == (8, 8) and np.all(np.isfinite(img)) and img.max() > 0
 
 
 # -- (d) differentiable -------------------------------------------------------------
