@@ -331,66 +331,66 @@ def make_shell_class(mi):
         # -- BSDF interface --------------------------------------------------
 
         def eval(self, ctx, si, wo, active=True):
-            return self._eval_pdf(ctx, si, mi.Vector3f(wo), active, True, False)[0]
+            wo = mi.Vector3f(wo)
+            return self._eval(ctx, si, wo, self._chord(si, active), active)
 
         def pdf(self, ctx, si, wo, active=True):
-            return self._eval_pdf(ctx, si, mi.Vector3f(wo), active, False, True)[1]
+            wo = mi.Vector3f(wo)
+            return self._pdf(ctx, si, wo, self._chord(si, active), active)
 
         def eval_pdf(self, ctx, si, wo, active=True):
-            # one chord, one call of the coat's, one outline branch for both
-            return self._eval_pdf(ctx, si, mi.Vector3f(wo), active, True, True)
+            wo = mi.Vector3f(wo)
+            chord = self._chord(si, active)  # once for both
+            return (self._eval(ctx, si, wo, chord, active),
+                    self._pdf(ctx, si, wo, chord, active))
 
-        def _eval_pdf(self, ctx, si, wo, active, want_value, want_pdf):
-            """(value, pdf) of the shell at si toward wo, those asked for (None for the
-            other): the coat's at the skin where the ray reaches it, the hair's where it
-            passes the skin inside the layer, the null event's weight in its own
-            direction."""
+        def _eval(self, ctx, si, wo, chord, active):
             enabled = self._enabled(ctx)
-            chord = self._chord(si, active)
             skin, on_skin, _, _ = chord
-            coat_ctx, to_skin = self._coat_ctx(ctx), self._to_skin(si, skin, wo)
-            if want_value and want_pdf:
-                value, pdf = self.m_coat.eval_pdf(coat_ctx, skin, to_skin, on_skin)
-            elif want_value:
-                value, pdf = self.m_coat.eval(coat_ctx, skin, to_skin, on_skin), None
-            else:
-                value, pdf = None, self.m_coat.pdf(coat_ctx, skin, to_skin, on_skin)
+            value = self.m_coat.eval(self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo),
+                                     on_skin)
+            value = dr.select(on_skin, value, 0.0)
             hair_on = enabled[1] or enabled[2]
-            n = _width(si)
-            zero = dr.zeros(mi.Float, n)
-            uniform = zero + 0.25 * model.INV_PI
-            # made before the branch (the branch returns nothing made of constants alone)
-            otherwise = (zero, dr.zeros(mi.UnpolarizedSpectrum, n), zero)
+
+            otherwise = (dr.zeros(mi.Float, _width(si)),
+                         dr.zeros(mi.UnpolarizedSpectrum, _width(si)))
 
             def outline(p, alpha):
-                hair, hair_pdf = otherwise[1], otherwise[2]
-                if hair_on and want_value:
+                hair = otherwise[1]
+                if hair_on:
                     hair = alpha * self._hair_value(ctx, si, p, wo, enabled, active)
-                if hair_on and want_pdf:
-                    hair_pdf = self._hair_pdf(si, p, wo, uniform)
-                    if enabled[0]:
-                        hair_pdf *= dr.detach(alpha)
-                return alpha, hair, hair_pdf
+                return alpha, hair
 
-            alpha, hair, hair_pdf = self._outline(si, chord, outline, otherwise)
-            if want_value:
-                value = dr.select(on_skin, value, 0.0)
-                if hair_on:
-                    value = dr.select(alpha > 0.0, hair, value)
-                if enabled[0]:
-                    # exactly the null event's direction (no light or hair sample is): its
-                    # weight 1 - alpha, so that path-replay integrators (prb, prbvolpath),
-                    # which differentiate a sampled event through eval, get its gradient
-                    null = (_not(on_skin) & (wo.x == -si.wi.x) & (wo.y == -si.wi.y)
-                            & (wo.z == -si.wi.z))
-                    value = dr.select(null, 1.0 - alpha, value)
-                value = dr.select(active, value, 0.0)
-            if want_pdf:
-                pdf = dr.select(on_skin, pdf, 0.0)
-                if hair_on:
-                    pdf = dr.select(alpha > 0.0, hair_pdf, pdf)
-                pdf = dr.select(active, pdf, 0.0)
-            return value, pdf
+            alpha, hair = self._outline(si, chord, outline, otherwise)
+            if hair_on:
+                value = dr.select(alpha > 0.0, hair, value)
+            if enabled[0]:
+                # exactly the null event's direction (no light or hair sample is): its
+                # weight 1 - alpha, so that path-replay integrators (prb, prbvolpath),
+                # which differentiate a sampled event through eval, get its gradient
+                null = (_not(on_skin) & (wo.x == -si.wi.x) & (wo.y == -si.wi.y)
+                        & (wo.z == -si.wi.z))
+                value = dr.select(null, 1.0 - alpha, value)
+            return dr.select(active, value, 0.0)
+
+        def _pdf(self, ctx, si, wo, chord, active):
+            enabled = self._enabled(ctx)
+            skin, on_skin, _, _ = chord
+            pdf = dr.select(on_skin, self.m_coat.pdf(self._coat_ctx(ctx), skin,
+                                                     self._to_skin(si, skin, wo), on_skin), 0.0)
+            if enabled[1] or enabled[2]:
+                zero = dr.zeros(mi.Float, _width(si))
+                uniform = zero + 0.25 * model.INV_PI
+
+                def outline(p, alpha):
+                    hair = self._hair_pdf(si, p, wo, uniform)
+                    if enabled[0]:
+                        hair *= dr.detach(alpha)
+                    return alpha, hair
+
+                alpha, hair = self._outline(si, chord, outline, (zero, zero))
+                pdf = dr.select(alpha > 0.0, hair, pdf)
+            return dr.select(active, pdf, 0.0)
 
         def eval_null_transmission(self, si, active=True):
             chord = self._chord(si, active)
