@@ -8,10 +8,12 @@ skin through the layer, the coat there, the outline's hair) against the coat's a
 skin point, and of the trace that finds the shell against the one that finds the
 skin. The BSDFs are called through a BSDF pointer (Mitsuba's virtual call, as in a
 render, where the outline's work is a branch that only packets with an outline lane
-run). Medians of ``--runs`` calls on new directions and samples, after a warm-up
-call (the kernels compiled); the time of the kernel alone (each call is traced first:
-Mitsuba traces the BSDFs once per render, layer_cost.py's fixed cost). Whole renders: layer_cost.py (this machine's timings
-of whole renders vary by 20-30 % from run to run; these calls vary less).
+run). Medians of ``--runs`` calls on new directions and samples, coat and shell in
+turn, and of their ratio in each turn, after a warm-up call (the kernels compiled);
+the time of the kernel alone (each call is traced first: Mitsuba traces the BSDFs
+once per render, layer_cost.py's fixed cost). Whole renders: layer_cost.py (on the
+2-core machine of 2026-12-15 their timings varied by 20-30 % from run to run; these
+ratios by about 0.1). Writes benchmarks/results/layer_calls.md.
 
     .venv/bin/python benchmarks/layer_calls.py [--runs 15]
 """

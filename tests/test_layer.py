@@ -49,6 +49,14 @@ def shell_of(scene):
     return next(s for s in scene.shapes() if s.id().endswith('_shell'))
 
 
+def cow_scene(res):
+    """sphere_scene with the cow mesh (creased, no UVs) for the sphere, combed, a short
+    coat."""
+    d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=res)
+    d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj', 'bsdf': d['ball']['bsdf']}
+    return d
+
+
 # -- building it -------------------------------------------------------------------
 
 def test_the_option_grows_a_shell_at_the_hairs_height(variant_llvm_ad_rgb):
@@ -90,9 +98,7 @@ def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
 def test_a_mesh_gets_its_layer_in_a_scene(variant_llvm_ad_rgb):
     """End to end on a third-party mesh (combed, no UVs): the shell mesh carries the
     fakefur_shell BSDF and S, and the scene renders."""
-    d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=16)
-    d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj', 'bsdf': d['ball']['bsdf']}
-    scene = fakefur_mi.load_dict(d)
+    scene = fakefur_mi.load_dict(cow_scene(16))
     shell = shell_of(scene)
     assert shell.is_mesh() and str(shell.bsdf()).startswith('FakeFurShell')
     assert shell.has_attribute(layer.SPREAD)
@@ -167,13 +173,8 @@ def _chord_against_trace(kind, n=100000):
     with a short coat): the shell's chord (the skin's face under the shell's, traced
     where that misses) and, for the same rays, a trace against the skin and the layer's
     copy and one against the skin alone."""
-    d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=16)
-    if kind == 'mesh':
-        d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj',
-                     'bsdf': d['ball']['bsdf']}
-    else:
-        d['ball']['bsdf'].update(tangent=list(TANGENT), tangent_space='local', length=LENGTH)
-    scene = fakefur_mi.load_dict(d)
+    scene = fakefur_mi.load_dict(cow_scene(16) if kind == 'mesh' else
+                                 sphere_scene(coat(tangent_space='local'), res=16))
     shell = shell_of(scene)
     bsdf = shell.bsdf()
     rng = np.random.default_rng(1)
@@ -439,12 +440,8 @@ def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind):
     """In scalar variants too, over a sphere and over a mesh (the cow: its shell built
     from Dr.Jit's scalar arrays, the skin found under it by the ray-triangle test of
     the face under the shell's, then a trace)."""
-    d = sphere_scene(coat(), res=8)
-    if kind == 'mesh':
-        d = sphere_scene(coat(tangent=[0, 1, 0], tangent_space='comb', length=0.05), res=8)
-        d['ball'] = {'type': 'obj', 'filename': 'tests/data/cow.obj',
-                     'bsdf': d['ball']['bsdf']}
-    scene = fakefur_mi.load_dict(d)
+    scene = fakefur_mi.load_dict(cow_scene(8) if kind == 'mesh' else
+                                 sphere_scene(coat(), res=8))
     shell = shell_of(scene)
     assert shell.is_mesh() == (kind == 'mesh')
     if kind == 'mesh':
