@@ -860,7 +860,7 @@ def layer_depth(d, a, b, distance):
         length = a.length * g + b.length * f
         kappa = a.kappa_t * g + b.kappa_t * f
         tz = dr.maximum(t_z, LAYER_TZ_MIN)
-        top = height(tz, kappa, length)  # l max(T_z, z_min) where kappa = 0
+        top = layer_top(length, t_z, kappa)
         c = distance * distance * f * g
         depth = c / (rho + dr.sqrt(dr.maximum(rho * rho - c, 0.0)))  # below the top
         z = dr.clip(top - depth, 0.0, top)
