@@ -817,6 +817,10 @@ LAYER_NODES = ((0.0694318442029737, 0.1739274225687269),
                (0.9305681557970263, 0.1739274225687269))
 
 
+# Gauss-Legendre nodes and weights on [0, 1] for the shadow's optical depth
+SHADOW_NODES = ((0.21132486540518713, 0.5), (0.7886751345948129, 0.5))
+
+
 class LayerEnd:
     """The layer at one end of a chord: world-space tangent t and normal n, density,
     hair_area, length, radius_base, radius_tip, spread (S), kappa_t (the skin's normal
@@ -826,59 +830,112 @@ class LayerEnd:
         self.__dict__.update(kw)
 
 
-def layer_depth(d, a, b, distance):
-    """Optical depth of the straight chord of length ``distance`` along d (world, unit)
-    from the layer's top at end ``a`` to its top at end ``b`` (LayerEnd's), by
-    4-point Gauss-Legendre. Between the ends the frame turns about n_a x n_b, as over
-    a sphere or a cylinder: the normal and each end's tangent are carried by that
-    turn, and the chord dips below the top as a chord of a circle of the turn's
-    curvature; density, hair area, length, radii, S and kappa_t are interpolated.
-    Over curved skin (kappa_t > 0, the skin's normal curvature along the hair) the
-    straight hairs climb away from it as in :func:`curved_path`: the top is their tips'
-    height, and at height z they stand at sin e to the normal under them, steeper than
-    at the root; kappa_t = 0 is the flat layer of height l max(T_z, z_min)."""
+def _chord_turn(a, b):
+    """(k, turn, turning): the unit axis n_a x n_b about which the frame turns between
+    a chord's ends, the angle, and whether it turns at all."""
     axis = dr.cross(a.n, b.n)
     a2 = dr.squared_norm(axis)
     turning = a2 > EPS * EPS
     k = axis * dr.rsqrt(dr.select(turning, a2, 1.0))
     turn = dr.safe_acos(dr.clip(dr.dot(a.n, b.n), -1.0, 1.0))
+    return k, turn, turning
+
+
+def _mix(a, b, f):
+    """The layer's parameters at the fraction f between the ends a and b, interpolated:
+    a LayerEnd without n and t."""
+    g = 1.0 - f
+    return LayerEnd(**{name: getattr(a, name) * g + getattr(b, name) * f
+                       for name in ('density', 'hair_area', 'length', 'radius_base',
+                                    'radius_tip', 'spread', 'kappa_t')})
+
+
+def _hairs_at(d, n, t, t_z, z, q):
+    """The hairs at height z over skin of normal n, their roots' direction's azimuth
+    about n that of t and its elevation t_z, parameters q (a LayerEnd): (sigma, t_e,
+    top), the extinction along d there (as :func:`layer_chord` says), the hairs'
+    direction there and the layer's top."""
+    tan = t - n * dr.dot(t, n)
+    tan2 = dr.squared_norm(tan)
+    lying = tan2 > EPS * EPS
+    tan = tan * dr.rsqrt(dr.select(lying, tan2, 1.0))
+    kappa = q.kappa_t
+    tz = dr.maximum(t_z, LAYER_TZ_MIN)
+    top = layer_top(q.length, t_z, kappa)
+    z = dr.clip(z, 0.0, top)
+    # how far along them, how steep they stand there
+    along = dr.minimum(rise(tz, kappa, z), q.length)
+    climb = kappa * along / (1.0 + kappa * z)
+    sin_e = dr.clip(tz / (1.0 + kappa * z) + climb, tz, 1.0)
+    sin_d = dr.clip(t_z / (1.0 + kappa * z) + climb, -1.0, 1.0)
+    t_e = dr.select(lying, n * sin_d + tan * dr.sqrt(dr.maximum(1.0 - sin_d * sin_d, 0.0)),
+                    n * dr.sign(t_z))
+    sigma = (q.density * q.hair_area / q.length * dr.norm(dr.cross(d, t_e)) / sin_e
+             * layer_taper(q.radius_base, q.radius_tip, along / dr.maximum(q.length, TINY))
+             * layer_spread(q.spread, z / top))
+    return sigma, t_e, top
+
+
+def _chord_point(d, a, b, distance, turn_, f):
+    """The layer on the chord at the fraction f: (n, t, t_z, z, q), the normal there,
+    the hairs' roots' direction (its azimuth; not unit), their elevation, the chord's
+    height above the skin and the parameters there."""
+    k, turn, turning = turn_
+    g = 1.0 - f
+    n = dr.normalize(rotate(a.n, k, f * turn) * g + rotate(b.n, k, -g * turn) * f)
+    t = rotate(a.t, k, f * turn) * g + rotate(b.t, k, -g * turn) * f
+    n = dr.select(turning, n, dr.normalize(a.n * g + b.n * f))
+    t = dr.select(turning, t, a.t * g + b.t * f)
+    # the hair's elevation interpolated, its azimuth about n from the blend
+    t_z = dr.clip(dr.dot(a.t, a.n) * g + dr.dot(b.t, b.n) * f, -1.0, 1.0)
+    q = _mix(a, b, f)
     # the circle through both ends with the normal's turn: radius rho
     rho = distance / (2.0 * dr.maximum(dr.sin(0.5 * turn), 1e-6))
+    c = distance * distance * f * g
+    depth = c / (rho + dr.sqrt(dr.maximum(rho * rho - c, 0.0)))  # below the top
+    z = layer_top(q.length, t_z, q.kappa_t) - depth
+    return n, t, t_z, z, q
+
+
+def layer_chord(d, a, b, distance):
+    """(tau, hairs) for the straight chord of length ``distance`` along d (world, unit)
+    from the layer's top at end ``a`` to its top at end ``b`` (LayerEnd's): its
+    optical depth by 4-point Gauss-Legendre, and where a ray along it meets its first
+    hair: at each node, with the probability that the first hair is in the node's cell
+    (its share of the weights) given a hair is met, e^-tau_before (1 - e^-tau_cell) /
+    (1 - e^-tau), a list of (probability, LayerEnd with n, t the roots' direction, t_e
+    the hairs' direction there, z the height above the skin).
+
+    Between the ends the frame turns about n_a x n_b, as over a sphere or a cylinder:
+    the normal and each end's tangent are carried by that turn, and the chord dips
+    below the top as a chord of a circle of the turn's curvature; density, hair area,
+    length, radii, S and kappa_t are interpolated. Over curved skin (kappa_t > 0, the
+    skin's normal curvature along the hair) the straight hairs climb away from it as in
+    :func:`curved_path`: the top is their tips' height, and at height z they stand at
+    sin e to the normal under them, steeper than at the root; kappa_t = 0 is the flat
+    layer of height l max(T_z, z_min) (docs/MODEL.md, "The fur layer past the skin")."""
+    turn_ = _chord_turn(a, b)
     tau = dr.zeros(type(distance))
+    hairs = []
     for f, w in LAYER_NODES:
-        g = 1.0 - f
-        n = dr.normalize(rotate(a.n, k, f * turn) * g + rotate(b.n, k, -g * turn) * f)
-        t = rotate(a.t, k, f * turn) * g + rotate(b.t, k, -g * turn) * f
-        n = dr.select(turning, n, dr.normalize(a.n * g + b.n * f))
-        t = dr.select(turning, t, a.t * g + b.t * f)
-        # the hair's elevation interpolated, its azimuth about n from the blend
-        t_z = dr.clip(dr.dot(a.t, a.n) * g + dr.dot(b.t, b.n) * f, -1.0, 1.0)
+        n, t, t_z, z, q = _chord_point(d, a, b, distance, turn_, f)
+        sigma, t_e, top = _hairs_at(d, n, t, t_z, z, q)
+        step = w * sigma
+        met = dr.exp(-tau * distance) * -expm1(-step * distance)
+        tau += step
         tan = t - n * dr.dot(t, n)
         tan2 = dr.squared_norm(tan)
         lying = tan2 > EPS * EPS
-        tan = tan * dr.rsqrt(dr.select(lying, tan2, 1.0))
-        length = a.length * g + b.length * f
-        kappa = a.kappa_t * g + b.kappa_t * f
-        tz = dr.maximum(t_z, LAYER_TZ_MIN)
-        top = layer_top(length, t_z, kappa)
-        c = distance * distance * f * g
-        depth = c / (rho + dr.sqrt(dr.maximum(rho * rho - c, 0.0)))  # below the top
-        z = dr.clip(top - depth, 0.0, top)
-        # the hairs at that height: how far along them, how steep they stand there
-        along = dr.minimum(rise(tz, kappa, z), length)
-        climb = kappa * along / (1.0 + kappa * z)
-        sin_e = dr.clip(tz / (1.0 + kappa * z) + climb, tz, 1.0)
-        sin_d = dr.clip(t_z / (1.0 + kappa * z) + climb, -1.0, 1.0)
-        t_e = dr.select(lying, n * sin_d + tan * dr.sqrt(dr.maximum(1.0 - sin_d * sin_d, 0.0)),
-                        n * dr.sign(t_z))
-        sigma = ((a.density * g + b.density * f) * (a.hair_area * g + b.hair_area * f)
-                 / length * dr.norm(dr.cross(d, t_e)) / sin_e
-                 * layer_taper(a.radius_base * g + b.radius_base * f,
-                               a.radius_tip * g + b.radius_tip * f,
-                               along / dr.maximum(length, TINY))
-                 * layer_spread(a.spread * g + b.spread * f, z / top))
-        tau += w * sigma
-    return tau * distance
+        root = dr.select(lying, n * t_z + tan * (dr.rsqrt(dr.select(lying, tan2, 1.0))
+                                                 * dr.sqrt(dr.maximum(1.0 - t_z * t_z, 0.0))),
+                         n * dr.sign(t_z))
+        hairs.append((met, LayerEnd(**dict(q.__dict__, n=n, t=root, t_e=t_e,
+                                           z=dr.clip(z, 0.0, top)))))
+    alpha = -expm1(-tau * distance)
+    some = alpha > 0.0
+    hairs = [(dr.select(some, met / dr.select(some, alpha, 1.0), w), hair)
+             for (met, hair), (_, w) in zip(hairs, LAYER_NODES)]
+    return tau * distance, hairs
 
 
 def layer_top(length, t_z, kappa_t):
@@ -913,10 +970,43 @@ def hair_lobes(p, t, e, l, fibre):
     return diffuse * fdir, glossy * fdir
 
 
-def layer_hair_shade(l, p):
-    """f_surf(L.z): the hair met on a chord past the skin, darkened where the skin turns
-    from L, as the coat's reference hair is (MODEL.md step 2c). Not the hair-on-hair
-    shadow 1 - s alpha(L), which is the shadow of a hair deep in the coat: the hairs
-    that a chord past the skin meets stand near the top of the layer, and shadow rays
-    leave from the top (docs/MODEL.md, "The fur layer past the skin")."""
-    return f_surface(l.z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)
+def layer_shadow(l, r, kappa_l, hair_count):
+    """The layer's own shadow on the hair that a chord past the skin meets: the
+    transmittance along L from the hair ``r`` (:func:`layer_chord`'s, in any frame with
+    L), kappa_l >= 0 the skin's normal curvature along L.
+
+    The skin's normal section along L is taken as a circle of radius R = 1/kappa_l (at
+    most 1000 H: flat skin). From the hair, r.z above it, the straight line along L
+    leaves the layer's top (radius R + H), or first meets the skin: then no light (0,
+    as the integrator's shadow ray from the shell finds on a sphere). Its optical depth
+    by 2-point Gauss-Legendre along it (within 1e-3 of 12 points in transmittance on
+    the test sphere), the normal under each node turned as it turns over that circle
+    and the hairs' roots carried with it. 1 - alpha of it (or ``hair_count``'s binomial
+    form), as the coat's opacity (docs/MODEL.md, "The hair met")."""
+    n = r.n
+    top = layer_top(r.length, dr.dot(r.t, n), r.kappa_t)
+    radius = 1.0 / dr.maximum(kappa_l, 1e-3 / top)
+    z = dr.clip(r.z, 0.0, top)
+    r0 = radius + z
+    mu = dr.clip(dr.dot(l, n), -1.0, 1.0)
+    sin_mu = dr.sqrt(dr.maximum(1.0 - mu * mu, 0.0))
+    # to the top: r0^2 + 2 r0 s mu + s^2 = (R + H)^2, the gap (R + H)^2 - r0^2 >= 0
+    gap = (top - z) * (2.0 * radius + top + z)
+    root = dr.sqrt(gap + dr.square(r0 * mu))
+    out = dr.select(mu >= 0.0, gap / dr.maximum(root + r0 * mu, TINY), root - r0 * mu)
+    # the skin, going down: where r0^2 mu^2 > z (2 R + z)
+    hit = (mu < 0.0) & (dr.square(r0 * mu) > z * (2.0 * radius + z))
+    axis = dr.cross(n, l)
+    a2 = dr.squared_norm(axis)
+    k = axis * dr.rsqrt(dr.select(a2 > EPS * EPS, a2, 1.0))
+    t_z = dr.clip(dr.dot(r.t, n), -1.0, 1.0)
+    tau = dr.zeros(type(out))
+    for f, w in SHADOW_NODES:
+        s = f * out
+        along_n, across = r0 + s * mu, s * sin_mu  # from the circle's centre
+        radial = dr.sqrt(along_n * along_n + across * across)
+        turn = dr.atan2(across, along_n)
+        z_s = z + (2.0 * r0 * s * mu + s * s) / (radial + r0)
+        sigma, _, _ = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r)
+        tau += w * sigma
+    return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))

@@ -335,6 +335,114 @@ def test_over_curved_skin_the_layer_is_as_high_as_the_hairs_climb(variant_llvm_a
     assert np.all(f_mean[above] == 0.0) and s_mean[above].max() > 0.3
 
 
+SKINS = {'sphere': ({'type': 'sphere', 'radius': 1.0}, 1.0),
+         'cylinder': ({'type': 'cylinder', 'p0': [0, 0, -1.5], 'p1': [0, 0, 1.5],
+                       'radius': 0.6}, 0.6)}
+
+
+@pytest.mark.parametrize('kind', ['sphere', 'cylinder'])
+def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
+    """The shadow of the hair that a chord meets: from points in the layer (at 0.5 and
+    0.85 of its height) along L, the probability that the straight line passes the
+    strands against the layer's transmittance (model.layer_shadow), binned by L.N.
+
+    - Where the line meets the skin the layer gives no light, and it gives some where
+      the line passes the skin (on the sphere exactly, but for lines that graze it; on
+      the cylinder the normal section along L is an ellipse, which falls away faster
+      than the shadow's circle of its curvature: under 1 % of the lines that pass).
+    - Optical depth (-ln of the pass fraction, where it is between 0.05 and 0.95) within
+      8 % of the strands'. Measured: within 3.5 % at half the height, up to 5.5 % at
+      0.85 (seeds 6-9), the layer the more opaque: along short paths its extinction is
+      2-4 % above the strands' over its upper half (1 % below), a bias that the
+      coverage tests show too (+1 to +2 standard errors) and whose cause is not found.
+    - Over the sphere's middle (|z| <= 0.5): its frame (dp/du, dp/dv) twists towards
+      the poles, which the shadow's roots, carried rigidly along L, leave out.
+    - Not trivially: just below the horizon the strands pass more than a tenth of the
+      lines, where f_surf gave the layer's hair no light at all."""
+    shape, radius = SKINS[kind]
+    strands, skin_scene = strands_over(shape, LENGTH, TANGENT, tmp_path)
+    shell = shell_of(fakefur_mi.load_dict({'type': 'scene', 'integrator': {'type': 'volpath'},
+                                           'skin': dict(shape, bsdf=coat(curved=True))}))
+    top = float(np.array(shell.bbox().max)[0]) - radius
+    rng = np.random.default_rng(6)
+    n = 500_000
+    phi = rng.uniform(0.0, 2.0 * np.pi, n)
+    sector = (phi / (2.0 * np.pi) * 32).astype(int)
+    if kind == 'sphere':
+        z = rng.uniform(-0.5, 0.5, n)
+        u = np.stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z], 1)
+        root = u * radius
+    else:
+        u = np.stack([np.cos(phi), np.sin(phi), np.zeros(n)], 1)
+        root = u * radius + np.stack([np.zeros(n), np.zeros(n), rng.uniform(-1, 1, n)], 1)
+    si = skin_scene.ray_intersect(mi.Ray3f(mi.Point3f((root + u).astype(np.float32).T),
+                                           mi.Vector3f((-u).astype(np.float32).T)))
+    bsdf = shell.bsdf()
+    p = bsdf.m_coat.fur_params(si, True)
+    frac = rng.choice([0.5, 0.85], n)
+    hair = model.LayerEnd(**dict(bsdf._end(si, p, True).__dict__,
+                                 z=mi.Float((frac * top).astype(np.float32))))
+    w = rng.normal(size=(n, 3))
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    l = mi.Vector3f(w.astype(np.float32).T)
+    kappa_l = dr.maximum(model.normal_curvature(si.to_local(l), p.curvature), 0.0)
+    shadow = np.array(model.layer_shadow(l, hair, kappa_l, p.hair_count))
+    line = mi.Ray3f(mi.Point3f((root + u * (frac * top)[:, None]).astype(np.float32).T), l)
+    passed = ~np.isfinite(np.array(strands.ray_intersect(line).t))
+    on_skin = np.isfinite(np.array(skin_scene.ray_intersect(line).t))
+    # where the line meets the skin, no light (but for lines that graze it: float32)
+    assert (shadow[on_skin] > 0.0).mean() < 1e-4
+    assert (shadow[~on_skin] == 0.0).mean() < (1e-4 if kind == 'sphere' else 0.01)
+    mu = (w * u).sum(1)
+    edges = np.array([-0.6, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.7, 1.0])
+    for f in (0.5, 0.85):
+        m = frac == f
+        s_mean, s_err = layer.binned(mu[m], passed[m].astype(np.float64), sector[m], edges)
+        l_mean, _ = layer.binned(mu[m], shadow[m], sector[m], edges)
+        # optical depths, where the pass fraction is neither ~0 nor ~1
+        ok = (s_mean > 0.05) & (s_mean < 0.95)
+        ratio = np.log(l_mean[ok]) / np.log(s_mean[ok])
+        assert np.all(np.abs(ratio - 1.0) < 0.08), np.c_[edges[:-1], s_mean, s_err, l_mean]
+        # not trivially: just below the horizon the strands let over a tenth of the
+        # light by (f_surf gave the layer's hair none there)
+        assert s_mean[3] > 0.1
+
+
+def test_the_rim_is_as_bright_as_strands(variant_llvm_ad_rgb, tmp_path):
+    """The layer's rim as a picture: single scattering, the sphere lit by the key from
+    behind and the sky, 128 px (the layer about 5 px high): mean luminance past the
+    skin's outline, by the pixel's distance from it (0-1.5, 1.5-3, 3-6 px), within 4 %
+    of the strands' grown from the same parameters (256 spp each). Measured: 0.995,
+    0.972 and 0.994 of the strands' (0.971-0.975 at 1.5-3 px over three seeds of
+    both renders), the coat itself 0.975 inside the outline. With f_surf for the
+    layer's own shadow (until 2026-12-15) the rim was 12 % too dark at 1.5-3 px."""
+    from scipy.ndimage import distance_transform_edt
+    d = sphere_scene(coat(curved=True), res=128)
+    d['integrator']['max_depth'] = 2  # single scattering, as the coat
+    d['key']['direction'] = [1, -1, -1]  # from behind the sphere, upper left
+    st = S.grow(mi.load_dict({'type': 'sphere'}), DENSITY, LENGTH, RB, RT, tangent=TANGENT,
+                seed=0)
+    S.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
+    strands = mi.load_dict(S.strand_scene(d, 'ball', str(tmp_path / 'c.txt'),
+                                          str(tmp_path / 't.npy')))
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    ref = np.array(mi.render(strands, spp=256, seed=1))[..., :3] @ lum
+    img = np.array(mi.render(fakefur_mi.load_dict(d), spp=256, seed=4))[..., :3] @ lum
+    sensor = mi.load_dict(d['sensor'])
+    w, h = mi.traverse(sensor)['film.size']
+    ys, xs = np.mgrid[0:h, 0:w]
+    uv = mi.Point2f(((xs.ravel() + 0.5) / w).astype(np.float32),
+                    ((ys.ravel() + 0.5) / h).astype(np.float32))
+    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    bare = mi.load_dict({'type': 'scene', 's': {'type': 'sphere'}})
+    skin = np.array(bare.ray_intersect(ray).is_valid()).reshape(h, w)  # the pixels' centres
+    out = distance_transform_edt(~skin)
+    for a, b in ((0.0, 1.5), (1.5, 3.0), (3.0, 6.0)):
+        m = ~skin & (out > a) & (out <= b)
+        assert m.sum() > 300
+        assert img[m].mean() / ref[m].mean() == pytest.approx(1.0, abs=0.04), (a, b)
+
+
 def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
     """Crossing the layer from top to skin, sigma h / w.z is Goldman's x(w)."""
     rng = np.random.default_rng(2)

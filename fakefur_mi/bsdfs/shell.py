@@ -34,9 +34,12 @@ from outside is followed through the layer (against ``layer`` and ``skin``):
 - if it passes the skin inside the layer (the outline), it meets a hair with
   probability alpha = 1 - e^(-tau) (or ``hair_count``'s binomial form), tau the
   optical depth of its chord through a fibre medium of extinction
-  sigma(w) = D A_h |w x T| / h (Simpson's rule over the chord's ends and middle);
-  the hair met is the coat's reference hair as a fibre (MODEL.md's psi, or the
-  fibre-normalised hair when the coat has ``multiple_scattering``).
+  sigma(w) = D A_h |w x T| / h (Gauss-Legendre along the chord); the hair met is
+  the coat's reference hair as a fibre (MODEL.md's psi, or the fibre-normalised hair
+  when the coat has ``multiple_scattering``), taken where the chord meets it (its
+  direction and height at each node, with the probability that the first hair is
+  there) and under the layer's own shadow along L from there (docs/MODEL.md, "The
+  hair met").
 
 Rays from inside the layer (from the skin, or a hair) pass unchanged: the skin's
 BSDF already holds the coat's effect on them. The shell has a null component
@@ -253,27 +256,33 @@ def make_shell_class(mi):
 
             def outline():
                 p = self.m_coat.fur_params(si, graze)
-                return fn(p, self._layer_opacity(si, hit, d, p, graze))
+                alpha, hairs = self._layer_opacity(si, hit, d, p, graze)
+                # where the ray meets its hair, in si's frame, for the hair's lobes
+                p.layer_hairs = [(w, model.LayerEnd(**dict(
+                    h.__dict__, n=si.to_local(h.n), t=si.to_local(h.t),
+                    t_e=si.to_local(h.t_e)))) for w, h in hairs]
+                return fn(p, alpha)
 
             if isinstance(graze, bool):  # scalar variants: a Python branch
                 return outline() if graze else otherwise
             return dr.if_stmt((), graze, outline, lambda: otherwise)
 
         def _layer_opacity(self, si, out, d, p, graze):
-            """alpha of the chord from si along d to ``out``, where it leaves the layer."""
+            """(alpha, hairs) of the chord from si along d to ``out``, where it leaves
+            the layer: its opacity, and where it meets its hair (model.layer_chord)."""
             q = self.m_coat.layer_params(out, graze)
-
-            def end(si_, params):
-                return model.LayerEnd(
-                    t=si_.to_world(params.tangent), n=si_.sh_frame.n,
-                    density=params.density, hair_area=params.hair_area,
-                    length=params.length, radius_base=params.radius_base,
-                    radius_tip=params.radius_tip, spread=self.m_spread.eval_1(si_, graze),
-                    kappa_t=model.hair_curvature(params))
-
-            tau = model.layer_depth(d, end(si, p), end(out, q), out.t + self.step(si))
+            tau, hairs = model.layer_chord(d, self._end(si, p, graze),
+                                           self._end(out, q, graze), out.t + self.step(si))
             alpha = model.opacity(dr.select(graze, tau, 0.0), p.hair_count)
-            return dr.select(graze, alpha, 0.0)
+            return dr.select(graze, alpha, 0.0), hairs
+
+        def _end(self, si, p, active):
+            """The layer at si (its parameters ``p``) as a LayerEnd, in world space."""
+            return model.LayerEnd(
+                t=si.to_world(p.tangent), n=si.sh_frame.n, density=p.density,
+                hair_area=p.hair_area, length=p.length, radius_base=p.radius_base,
+                radius_tip=p.radius_tip,
+                spread=self.m_spread.eval_1(si, active), kappa_t=model.hair_curvature(p))
 
         @staticmethod
         def step(si):
@@ -292,10 +301,17 @@ def make_shell_class(mi):
             e, l = si.wi, wo
             if ctx.mode == mi.TransportMode.Importance:
                 e, l = l, e
-            diffuse, glossy = model.hair_lobes(p, p.tangent, e, l, self.m_fibre)
-            # darkened where the skin turns from L, as the coat's reference hair is
-            shade = model.layer_hair_shade(l, p)
-            return diffuse * shade, glossy * shade
+            kappa_l = 0.0  # the skin's normal curvature along L, for the shadow
+            if getattr(p, 'curvature', None) is not None:
+                kappa_l = dr.maximum(model.normal_curvature(l, p.curvature), 0.0)
+            diffuse = glossy = 0.0
+            # the hair the ray meets, over where it meets it on the chord: its direction
+            # there, and the layer's own shadow on it along L
+            for w, hair in p.layer_hairs:
+                d, g = model.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
+                shade = w * model.layer_shadow(l, hair, kappa_l, p.hair_count)
+                diffuse, glossy = diffuse + d * shade, glossy + g * shade
+            return diffuse, glossy
 
         def _hair_pdf(self, si, p, wo, uniform):
             """The hair's sampling density; ``uniform`` (made outside the outline's
