@@ -354,7 +354,10 @@ def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
       8 % of the strands'. Measured: within 3.5 % at half the height, up to 5.5 % at
       0.85 (seeds 6-9), the layer the more opaque: along short paths its extinction is
       2-4 % above the strands' over its upper half (1 % below), a bias that the
-      coverage tests show too (+1 to +2 standard errors) and whose cause is not found.
+      coverage tests show too (+1 to +2 standard errors). Flat skin with vertical hair,
+      where the layer's extinction 2 D r(z) is exact, shows it as well (Mitsuba's
+      strands 3-4 % short of it at 0.75-0.95 of the height, 1-2 % untapered): the
+      strands' placement and their tapered tips, most likely, rather than the layer.
     - Over the sphere's middle (|z| <= 0.5): its frame (dp/du, dp/dv) twists towards
       the poles, which the shadow's roots, carried rigidly along L, leave out.
     - Not trivially: just below the horizon the strands pass more than a tenth of the
