@@ -853,8 +853,8 @@ def _mix(a, b, f):
 def _hairs_at(d, n, t, t_z, z, q):
     """The hairs at height z over skin of normal n, their roots' direction's azimuth
     about n that of t and its elevation t_z, parameters q (a LayerEnd): (sigma, t_e,
-    top), the extinction along d there (as :func:`layer_chord` says), the hairs'
-    direction there and the layer's top."""
+    top, root), the extinction along d there (as :func:`layer_chord` says), the hairs'
+    direction there, the layer's top and the roots' unit direction."""
     tan = t - n * dr.dot(t, n)
     tan2 = dr.squared_norm(tan)
     lying = tan2 > EPS * EPS
@@ -868,12 +868,16 @@ def _hairs_at(d, n, t, t_z, z, q):
     climb = kappa * along / (1.0 + kappa * z)
     sin_e = dr.clip(tz / (1.0 + kappa * z) + climb, tz, 1.0)
     sin_d = dr.clip(t_z / (1.0 + kappa * z) + climb, -1.0, 1.0)
-    t_e = dr.select(lying, n * sin_d + tan * dr.sqrt(dr.maximum(1.0 - sin_d * sin_d, 0.0)),
-                    n * dr.sign(t_z))
+
+    def towards(sin):  # the unit direction at elevation ``sin`` with the roots' azimuth
+        return dr.select(lying, n * sin + tan * dr.sqrt(dr.maximum(1.0 - sin * sin, 0.0)),
+                         n * dr.sign(t_z))
+
+    t_e = towards(sin_d)
     sigma = (q.density * q.hair_area / q.length * dr.norm(dr.cross(d, t_e)) / sin_e
              * layer_taper(q.radius_base, q.radius_tip, along / dr.maximum(q.length, TINY))
              * layer_spread(q.spread, z / top))
-    return sigma, t_e, top
+    return sigma, t_e, top, towards(t_z)
 
 
 def _chord_point(d, a, b, distance, turn_, f):
@@ -919,16 +923,10 @@ def layer_chord(d, a, b, distance):
     hairs = []
     for f, w in LAYER_NODES:
         n, t, t_z, z, q = _chord_point(d, a, b, distance, turn_, f)
-        sigma, t_e, top = _hairs_at(d, n, t, t_z, z, q)
+        sigma, t_e, top, root = _hairs_at(d, n, t, t_z, z, q)
         step = w * sigma
         met = dr.exp(-tau * distance) * -expm1(-step * distance)
         tau += step
-        tan = t - n * dr.dot(t, n)
-        tan2 = dr.squared_norm(tan)
-        lying = tan2 > EPS * EPS
-        root = dr.select(lying, n * t_z + tan * (dr.rsqrt(dr.select(lying, tan2, 1.0))
-                                                 * dr.sqrt(dr.maximum(1.0 - t_z * t_z, 0.0))),
-                         n * dr.sign(t_z))
         hairs.append((met, LayerEnd(**dict(q.__dict__, n=n, t=root, t_e=t_e,
                                            z=dr.clip(z, 0.0, top)))))
     alpha = -expm1(-tau * distance)
@@ -1007,6 +1005,6 @@ def layer_shadow(l, r, kappa_l, hair_count):
         radial = dr.sqrt(along_n * along_n + across * across)
         turn = dr.atan2(across, along_n)
         z_s = z + (2.0 * r0 * s * mu + s * s) / (radial + r0)
-        sigma, _, _ = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r)
+        sigma = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r)[0]
         tau += w * sigma
     return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))
