@@ -850,18 +850,18 @@ def _mix(a, b, f):
                                     'radius_tip', 'spread', 'kappa_t')})
 
 
-def _hairs_at(d, n, t, t_z, z, q):
+def _hairs_at(d, n, t, t_z, z, q, top):
     """The hairs at height z over skin of normal n, their roots' direction's azimuth
-    about n that of t and its elevation t_z, parameters q (a LayerEnd): (sigma, t_e,
-    top, root), the extinction along d there (as :func:`layer_chord` says), the hairs'
-    direction there, the layer's top and the roots' unit direction."""
+    about n that of t and its elevation t_z, parameters q (a LayerEnd), the layer's top
+    ``top`` (layer_top of them): (sigma, t_e, root), the extinction along d there (as
+    :func:`layer_chord` says), the hairs' direction there and the roots' unit
+    direction."""
     tan = t - n * dr.dot(t, n)
     tan2 = dr.squared_norm(tan)
     lying = tan2 > EPS * EPS
     tan = tan * dr.rsqrt(dr.select(lying, tan2, 1.0))
     kappa = q.kappa_t
     tz = dr.maximum(t_z, LAYER_TZ_MIN)
-    top = layer_top(q.length, t_z, kappa)
     z = dr.clip(z, 0.0, top)
     # how far along them, how steep they stand there
     along = dr.minimum(rise(tz, kappa, z), q.length)
@@ -877,13 +877,13 @@ def _hairs_at(d, n, t, t_z, z, q):
     sigma = (q.density * q.hair_area / q.length * dr.norm(dr.cross(d, t_e)) / sin_e
              * layer_taper(q.radius_base, q.radius_tip, along / dr.maximum(q.length, TINY))
              * layer_spread(q.spread, z / top))
-    return sigma, t_e, top, towards(t_z)
+    return sigma, t_e, towards(t_z)
 
 
 def _chord_point(d, a, b, distance, turn_, f):
-    """The layer on the chord at the fraction f: (n, t, t_z, z, q), the normal there,
-    the hairs' roots' direction (its azimuth; not unit), their elevation, the chord's
-    height above the skin and the parameters there."""
+    """The layer on the chord at the fraction f: (n, t, t_z, z, q, top), the normal
+    there, the hairs' roots' direction (its azimuth; not unit), their elevation, the
+    chord's height above the skin, the parameters there and the layer's top."""
     k, turn, turning = turn_
     g = 1.0 - f
     n = dr.normalize(rotate(a.n, k, f * turn) * g + rotate(b.n, k, -g * turn) * f)
@@ -897,8 +897,8 @@ def _chord_point(d, a, b, distance, turn_, f):
     rho = distance / (2.0 * dr.maximum(dr.sin(0.5 * turn), 1e-6))
     c = distance * distance * f * g
     depth = c / (rho + dr.sqrt(dr.maximum(rho * rho - c, 0.0)))  # below the top
-    z = layer_top(q.length, t_z, q.kappa_t) - depth
-    return n, t, t_z, z, q
+    top = layer_top(q.length, t_z, q.kappa_t)
+    return n, t, t_z, top - depth, q, top
 
 
 def layer_chord(d, a, b, distance):
@@ -922,8 +922,8 @@ def layer_chord(d, a, b, distance):
     tau = dr.zeros(type(distance))
     hairs = []
     for f, w in LAYER_NODES:
-        n, t, t_z, z, q = _chord_point(d, a, b, distance, turn_, f)
-        sigma, t_e, top, root = _hairs_at(d, n, t, t_z, z, q)
+        n, t, t_z, z, q, top = _chord_point(d, a, b, distance, turn_, f)
+        sigma, t_e, root = _hairs_at(d, n, t, t_z, z, q, top)
         step = w * sigma
         met = dr.exp(-tau * distance) * -expm1(-step * distance)
         tau += step
@@ -1005,6 +1005,6 @@ def layer_shadow(l, r, kappa_l, hair_count):
         radial = dr.sqrt(along_n * along_n + across * across)
         turn = dr.atan2(across, along_n)
         z_s = z + (2.0 * r0 * s * mu + s * s) / (radial + r0)
-        sigma = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r)[0]
+        sigma = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r, top)[0]
         tau += w * sigma
     return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))
