@@ -207,7 +207,7 @@ def test_the_skin_found_under_the_shell_is_the_traced_one(variant_llvm_ad_rgb, k
     same point; on a mesh with creases (the cow, a long coat) they agree but where the
     offset layer folds over itself in a crease (the trace ends at the fold, before the
     skin; the ray is steep and does reach the skin), and the point is the skin's first
-    but where a crease's neighbouring face comes first."""
+    but where a crease's neighbouring face comes first (in a fold too)."""
     r = _chord_against_trace(kind)
     on = r['on']
     assert on.sum() > 0.9 * len(on)
@@ -219,11 +219,20 @@ def test_the_skin_found_under_the_shell_is_the_traced_one(variant_llvm_ad_rgb, k
         assert np.array_equal(r['prim'][both], r['alone_prim'][both])
         assert np.allclose(r['t'][both], r['alone_t'][both], rtol=1e-5, atol=1e-7)
         return
-    assert differ.sum() < 5e-3 * on.sum()
-    # each one a fold: the shell says skin, the trace met the layer first, steeply
+    # how many fold rays the walk takes on to the skin grows with its reach (WALK
+    # faces): 0.37 % of the rays at 3 faces, 0.54 % at 8
+    assert differ.sum() < 1e-2 * on.sum()
+    # each one a fold: the shell says skin, the trace met the layer first, steeply...
     assert np.all(r['on_skin'][differ])
     assert np.all(r['ref_t'][differ] < r['alone_t'][differ])
     assert np.all(r['cos'][differ] > STEEP)
+    # ... and the walk's point is where the ray meets the skin (the skin's own first
+    # hit, or, in a crease, a face just beyond it)
+    fold_same = r['prim'][differ] == r['alone_prim'][differ]
+    assert fold_same.mean() > 0.85
+    assert np.allclose(r['t'][differ][fold_same], r['alone_t'][differ][fold_same],
+                       rtol=1e-4, atol=1e-6)
+    assert np.all(r['t'][differ][~fold_same] >= r['alone_t'][differ][~fold_same])
     same = r['prim'][both] == r['alone_prim'][both]
     assert same.mean() > 0.999
     assert np.allclose(r['t'][both][same], r['alone_t'][both][same], rtol=1e-4, atol=1e-6)

@@ -81,7 +81,7 @@ from .. import model
 from ..curvature import NO_FACE, face_neighbours, mesh_arrays
 from ..params import FakeFurError
 
-WALK = 3  # the skin's faces a ray's walk visits, from the one under the shell's
+WALK = 8  # the skin's faces a ray's walk visits, from the one under the shell's
 STEEP = 0.3  # |cos| to the shell's normal above which a hit past the first face is taken
 
 
@@ -198,16 +198,18 @@ def make_shell_class(mi):
             faces at most. Only a hit inside a face is taken (the walk's own test is the
             ray-triangle test), past the first face only on ``steep`` lanes: a shallow
             ray can leave the layer in a crease and meet the skin again beyond it, or
-            skim a bump; a ray that ends the walk without a hit is traced."""
+            skim a bump; a ray that ends the walk without a hit is traced. A symbolic
+            loop: a packet of lanes stops at its last lane's hit (or dead end), so
+            that the walk's length costs only the rays that need it."""
             n = dr.width(ray.o)
             found = dr.zeros(mi.Bool, n)
             hit_t = dr.full(mi.Float, dr.inf, n)
             hit_uv = dr.zeros(mi.Point2f, n)
-            hit_face = dr.zeros(mi.UInt32, n)
+            face = mi.UInt32(face)
             alive = mi.Bool(active)
-            for step in range(WALK):
-                if step == 1:
-                    alive &= steep
+            step = dr.zeros(mi.UInt32, n)
+
+            def body(face, alive, found, hit_t, hit_uv, step):
                 idx = dr.gather(mi.Vector3u, self.m_faces, face, alive)
                 p0 = dr.gather(mi.Point3f, self.m_positions, idx.x, alive)
                 e1 = dr.gather(mi.Point3f, self.m_positions, idx.y, alive) - p0
@@ -227,19 +229,26 @@ def make_shell_class(mi):
                 found |= inside
                 hit_t = dr.select(inside, t, hit_t)
                 hit_uv = dr.select(inside, mi.Point2f(u, v), hit_uv)
-                hit_face = dr.select(inside, face, hit_face)
                 # across the edge opposite the corner of the least barycentric
                 corner = dr.select((w <= u) & (w <= v), mi.UInt32(0),
                                    dr.select(u <= v, mi.UInt32(1), mi.UInt32(2)))
-                alive &= ~inside & ~flat
+                alive &= ~inside & ~flat & steep
                 nxt = dr.gather(mi.UInt32, self.m_neighbours, face * 3 + corner, alive)
                 alive &= nxt != NO_FACE
                 face = dr.select(alive, nxt, face)
+                step += 1
+                alive &= step < WALK
+                return face, alive, found, hit_t, hit_uv, step
+
+            face, alive, found, hit_t, hit_uv, step = dr.while_loop(
+                (face, alive, found, hit_t, hit_uv, step), lambda *state: state[1], body,
+                labels=('face', 'alive', 'found', 'hit_t', 'hit_uv', 'step'),
+                label='fakefur_shell walk')
             pi = dr.zeros(mi.PreliminaryIntersection3f, n)
             pi.valid = found
             pi.t = hit_t
             pi.prim_uv = hit_uv
-            pi.prim_index = hit_face
+            pi.prim_index = face  # a lane's face stays where it found its hit
             pi.shape = dr.select(found, self.m_skin_ptr, dr.zeros(mi.ShapePtr, n))
             return pi
 
