@@ -106,18 +106,20 @@ def main():
 
     bsdf = shell.bsdf()
 
+    def packets(mask):
+        """The share of PACKET-lane packets (the rays in their order) with a lane in mask."""
+        whole = len(mask) // PACKET * PACKET
+        return mask[:whole].reshape(-1, PACKET).any(axis=1).mean()
+
     def walk_line(si, what):
         """How far the walk over the skin's faces (shell.WALK at most) takes rays that
         meet the shell at si."""
-        d = si.to_world(-si.wi)
-        follow = mi.Ray3f(si.p + d * bsdf.step(si), d)
+        follow = bsdf.follow(si)
         walked = np.array(bsdf._walk(follow, si.prim_index, mi.Bool(True),
-                                     dr.dot(si.n, d) < -STEEP).is_valid())
-        whole = len(walked) // PACKET * PACKET
-        traced = (~walked[:whole]).reshape(-1, PACKET).any(axis=1).mean()
+                                     dr.dot(si.n, follow.d) < -STEEP).is_valid())
         return (f'The walk over the skin\'s faces (at most {WALK}) ends on the skin for '
-                f'{walked.mean():.1%} of {what}; the rest are traced, and {traced:.1%} of '
-                f'{PACKET}-lane packets have such a ray.')
+                f'{walked.mean():.1%} of {what}; the rest are traced, and '
+                f'{packets(~walked):.1%} of {PACKET}-lane packets have such a ray.')
 
     def table(rows):
         out = ['| call | the coat at the skin | the shell (the layer) | shell / coat |',
@@ -138,7 +140,7 @@ def main():
              f'{args.runs} calls through a BSDF pointer, coat and shell in turn, and of the '
              'ratio in each turn. `volpath` calls `eval`, `pdf` and `sample` at each shading '
              'event (`path` calls `eval_pdf` and `sample`).', '',
-             f'## Camera rays', '',
+             '## Camera rays', '',
              f'{n:,} camera rays ({JITTER} jittered in each pixel of 320x160, a pixel\'s side '
              'by side as a render orders its samples) that meet both the shell and the skin.',
              ''] + table(rows) + ['', walk_line(si_shell, 'these rays')]
@@ -162,8 +164,7 @@ def main():
     reach, graze = np.array(reach), np.array(graze)
     idx = mi.UInt32(np.nonzero(reach)[0].astype(np.uint32))
     si_out = dr.gather(mi.SurfaceInteraction3f, si_any, idx)
-    d = si_out.to_world(-si_out.wi)
-    si_in = skin_scene.ray_intersect(mi.Ray3f(si_out.p + d * bsdf.step(si_out), d))
+    si_in = skin_scene.ray_intersect(bsdf.follow(si_out))
     dr.eval(si_out, si_in)
     rows = []
     for name, c, s in zip(('eval', 'pdf', 'eval_pdf', 'sample'), calls(coat_ptr, si_in),
@@ -171,15 +172,13 @@ def main():
         rows.append((name, *timed([c, s], dr.width(idx))))
     reached_eval = rows[0][1][1]
     all_eval = timed([calls(shell_ptr, si_any)[0]] * 2, len(graze))[0][0]
-    whole = len(graze) // PACKET * PACKET
-    packets = graze[:whole].reshape(-1, PACKET).any(axis=1).mean()
     lines += ['', '## Rays as a bounce meets the shell', '',
               f'{dr.width(idx):,} rays from all directions, in no order (incoherent, as '
               'bounces between parts of the coat are), that enter the shell and reach the '
               'skin.', ''] + table(rows) + [
               '', walk_line(si_out, 'these rays'), '',
               f'Of all {len(graze):,} rays that enter the shell, {graze.mean():.1%} pass the '
-              f'skin inside the layer (the outline\'s hair), and {packets:.1%} of '
+              f'skin inside the layer (the outline\'s hair), and {packets(graze):.1%} of '
               f'{PACKET}-lane packets have such a ray and run the outline\'s branch: the '
               f'shell\'s `eval` costs {all_eval / len(graze) * 1e9:.0f} ns a ray over them '
               f'against {reached_eval / dr.width(idx) * 1e9:.0f} ns over those that reach '

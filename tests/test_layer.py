@@ -188,7 +188,7 @@ def _chord_against_trace(kind, n=100000):
     on = si.is_valid() & (si.shape == mi.ShapePtr(shell))
     hit, on_skin, _, d_ = bsdf._chord(si, on)
     entering = on & (dr.dot(si.n, d_) < 0.0)
-    follow = mi.Ray3f(si.p + d_ * bsdf.step(si), d_)
+    follow = bsdf.follow(si)
     ref = bsdf.m_inner.ray_intersect(follow, entering)
     alone = mi.load_dict({'type': 'scene', 'skin': bsdf.m_skin}).ray_intersect(follow, entering)
     a = lambda x: np.array(x)

@@ -160,11 +160,9 @@ def make_shell_class(mi):
             Returns (skin, on_skin, graze, d): the interaction where it ends (on the
             skin, or where it leaves the layer), the lanes that reach the skin, those
             that pass it inside the layer (the outline), and the ray's direction."""
-            d = si.to_world(-si.wi)
+            ray = self.follow(si)
+            d = ray.d
             entering = active & (dr.dot(si.n, d) < 0.0)
-            # from si along d itself (spawn_ray's offset along the normal would move the
-            # line, and a grazing ray's point on the skin with it)
-            ray = mi.Ray3f(si.p + d * self.step(si), d)
             # first the skin's own primitive under the shell's (the face with the
             # shell's index, on a mesh; a sphere's or cylinder's one): most rays reach
             # the skin there, with no trace
@@ -292,6 +290,13 @@ def make_shell_class(mi):
                 hair_area=p.hair_area, length=p.length, radius_base=p.radius_base,
                 radius_tip=p.radius_tip,
                 spread=self.m_spread.eval_1(si, active), kappa_t=model.hair_curvature(p))
+
+        def follow(self, si):
+            """The ray that arrives at si, followed on past the shell: from si along its
+            own direction (spawn_ray's offset along the normal would move the line, and
+            a grazing ray's point on the skin with it)."""
+            d = si.to_world(-si.wi)
+            return mi.Ray3f(si.p + d * self.step(si), d)
 
         @staticmethod
         def step(si):
