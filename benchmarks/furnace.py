@@ -5,7 +5,10 @@ absorbing nothing (hair_color = skin_color = 1, kd = ks = 0.5), seen face-on: th
 of the central pixels (the sphere within 30 degrees of face-on) is the coat's albedo
 there, 1 for a white `diffuse` sphere. Densities from D A_h = 0.015 to 15, shadow 0
 and 0.5, hair_count 100 and 0, three tangents; Goldman's single scattering
-(multiple_scattering false) against the default.
+(multiple_scattering false) against the default. Then the fur layer's rim (the coat's
+``shell``, curved skin): the same sphere closer up, its coat hairs 0.1 or 0.2 long, and
+the mean of the pixels whose ray passes the skin inside the layer, by quarter of the
+layer's height past the skin's outline: 1 where the layer's hair returns all the light.
 
 Writes benchmarks/results/furnace.md.
 
@@ -34,6 +37,32 @@ def furnace_value(mi, bsdf, spp, res=48):
     # of face-on: a radius of sin(30) of that
     r = np.hypot(x - res / 2 + 0.5, y - res / 2 + 0.5) / (res * 0.27)
     return float(img[r < 0.5].mean())
+
+
+LAYER_COATS = ((0.15, 0.1), (0.5, 0.1), (3.0, 0.1), (0.5, 0.2), (3.0, 0.2))  # D A_h, l
+LAYER_TANGENTS = ((1.0, 0.0, 1.0), (0.3, -1.0, 0.4))
+
+
+def layer_rim(mi, bsdf, spp, res=128):
+    """The mean furnace value past the skin's outline in quarters of the layer's height,
+    and inside the outline: ([four quarters], inside)."""
+    import fakefur_mi
+    from fakefur_mi import model
+    d = sphere_scene(bsdf, res, spp, origin=(0, -4.5, 0), up=(0, 0, 1),
+                     lights={'sky': {'type': 'constant', 'radiance': 1.0}}, max_depth=64)
+    img = np.array(mi.render(fakefur_mi.load_dict(d), spp=spp, seed=3))[..., :3].mean(axis=2)
+    sensor = mi.load_dict(d['sensor'])
+    ys, xs = np.mgrid[0:res, 0:res]
+    uv = mi.Point2f(((xs.ravel() + 0.5) / res).astype(np.float32),
+                    ((ys.ravel() + 0.5) / res).astype(np.float32))
+    ray, _ = sensor.sample_ray(0.0, 0.5, uv, mi.Point2f(0.5, 0.5))
+    o, v = np.array(ray.o, np.float64).T, np.array(ray.d, np.float64).T
+    closest = np.linalg.norm(o - (o * v).sum(1)[:, None] * v, axis=1).reshape(res, res)
+    t = np.asarray(bsdf['tangent'], float)
+    top = float(model.layer_top(bsdf['length'], t[2] / np.linalg.norm(t), 1.0))
+    rim = [float(img[(closest > 1 + a * top) & (closest < 1 + (a + 0.25) * top)].mean())
+           for a in (0.0, 0.25, 0.5, 0.75)]
+    return rim, float(img[closest < 0.95].mean())
 
 
 def main():
@@ -67,6 +96,26 @@ def main():
              '|---:|---:|---:|---|---:|---:|']
     lines += [f'| {a:g} | {s:g} | {n} | {t} | {v0:.3f} | {v1:.3f} |'
               for a, s, n, t, v0, v1 in rows]
+    rb, rt = 2e-3, 1e-3
+    lines += ['', "## The fur layer's rim", '',
+              'The coat with `shell` and `curved` (volpath to depth 64), 128 px, the sphere '
+              f'filling about half of it; D = D A_h / (l (r_b + r_t)), r_b = {rb:g}, r_t = '
+              f'{rt:g}. The mean over the pixels whose ray passes the skin inside the layer, by '
+              'quarter of the layer\'s height past the outline, and inside the outline (the '
+              'coat). "lost light back": the layer\'s hair with the light its single '
+              'scattering loses (docs/MODEL.md, "The hair met"); single scattering: Goldman\'s.',
+              '', '| D A_h | l | tangent | coat | inside | rim 0-1/4 | 1/4-1/2 | 1/2-3/4 | 3/4-1 |',
+              '|---:|---:|---|---|---:|---:|---:|---:|---:|']
+    for (da, length), t in itertools.product(LAYER_COATS, LAYER_TANGENTS):
+        for ms in (True, False):
+            bsdf = dict(white, type='fakefur', density=da / (length * (rb + rt)), length=length,
+                        radius_base=rb, radius_tip=rt, tangent=list(t),
+                        multiple_scattering=ms, shell=True, curved=True)
+            rim, inside = layer_rim(mi, bsdf, args.spp)
+            label = 'lost light back' if ms else 'single scattering'
+            lines.append(f'| {da:g} | {length:g} | {t} | {label} | {inside:.3f} | '
+                         + ' | '.join(f'{v:.3f}' for v in rim) + ' |')
+            print(lines[-1])
     os.makedirs(RESULTS, exist_ok=True)
     with open(os.path.join(RESULTS, 'furnace.md'), 'w') as f:
         f.write('\n'.join(lines) + '\n')

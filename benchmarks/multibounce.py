@@ -17,9 +17,13 @@ For each: converged fake fur (256 spp) against the converged reference, mean CIE
 and relative MSE over the object and away from its silhouette (eroded by 3 pixels);
 the error of strands at 64 spp and the time fake fur needs to reach it (medians of 3
 renders), as a ratio; the time each needs at equal error at fake fur's floor; and the
-bytes of strand geometry (fake fur adds none). Writes benchmarks/results/multibounce.md
-and .png (per case: single-scattering strands, fibre strands, fake fur, Mitsuba-hair
-strands).
+bytes of strand geometry (fake fur adds none). Against the fibre strands, also the fur
+layer (the coat's ``shell``, over curved skin, the layer's hair with its multiple
+scattering) beside fake fur and curved skin alone: converged floors over the object
+with the layer's outline, the interior and the silhouette band (speed_vs_error.py's),
+and the band's mean luminance against the strands'. Writes
+benchmarks/results/multibounce.md and .png (per case: single-scattering strands, fibre
+strands, fake fur, fake fur with the layer, Mitsuba-hair strands).
 
     .venv/bin/python benchmarks/multibounce.py [--quick]
 """
@@ -32,14 +36,16 @@ import sys
 import numpy as np
 
 from common import RESULTS, machine, set_up
-from speed_vs_error import (dachshund_case, errors, object_mask, sphere_case, time_to_reach,
+from speed_vs_error import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
+                            shape_mask, silhouette_band, sphere_case, time_to_reach,
                             timed_render)
 
 BLONDE = (0.77, 0.62, 0.36)       # linear RGB of sRGB (228, 206, 161): a light coat
 DEPTH, RR_DEPTH = 32, 16
 LEGEND = ('columns: strands, single scattering | strands, fibre hair, multi-bounce | '
-          'fake fur (multiple scattering) | strands, Mitsuba hair, multi-bounce; rows: '
-          'sphere tan, sphere blonde, Dachshund')
+          'fake fur (multiple scattering) | curved + layer | strands, Mitsuba hair, '
+          'multi-bounce; rows: sphere tan, sphere blonde, Dachshund')
+FIBRE = 'multi-bounce, fibre strands'
 FAKE_SPP = (1, 2, 4, 8, 16, 32, 64, 128)
 STRAND_SPP = (1, 2, 4, 8, 16, 32, 64)
 
@@ -81,7 +87,7 @@ def configs(case, curve, tangents):
     fake_ms = with_depth(case['scene'], DEPTH)
     out = [('single scattering (goldman strands, depth 2)', with_depth(fake_ss, 2),
             with_depth(S.strand_scene(case['scene'], case['key'], curve, tangents), 2))]
-    out.append(('multi-bounce, fibre strands', fake_ms,
+    out.append((FIBRE, fake_ms,
                 with_depth(S.strand_scene(case['scene'], case['key'], curve, tangents,
                                           normalization='fibre'), DEPTH)))
     out.append(('multi-bounce, Mitsuba hair', fake_ms,
@@ -136,7 +142,38 @@ def run(mi, case, ref_spp, workdir):
         print(f'{case["name"]}: {label}: floor {floor["ciede2000"]:.2f} '
               f'(inner {floor_in["ciede2000"]:.2f}), strands@64 {e64:.2f}', file=sys.stderr)
     return dict(name=case['name'], strands=len(st), bytes=strand_bytes,
-                mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows)
+                mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows,
+                layer=layer_floors(mi, case, next(r for r in rows if r['config'] == FIBRE)))
+
+
+def layer_floors(mi, case, fibre):
+    """Fake fur, curved skin and curved skin with the layer (multiple scattering, depth
+    32, 256 spp) against the fibre strands' reference: CIEDE2000 over the object with
+    the layer's outline, its interior and the silhouette band, and the band's mean
+    luminance over the strands'."""
+    import fakefur_mi
+    ref = fibre['ref_img']
+    layer_dict = with_depth(layer_scene(case), DEPTH)
+    layer = fakefur_mi.load_dict(layer_dict)
+    shell = next(s for s in layer.shapes() if s.id().endswith('_shell'))
+    mask = object_mask(mi, case['scene'], case['key']) | shape_mask(
+        mi, case['scene']['sensor'], shell)
+    inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
+    band, _ = silhouette_band(mi, case, layer)
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    out = {}
+    for name, scene in (('fake fur', None),
+                        ('curved skin', fakefur_mi.load_dict(with_depth(curved_scene(case),
+                                                                        DEPTH))),
+                        ('curved + layer', layer)):
+        img = fibre['fake_img'] if scene is None else timed_render(mi, scene, 256, 7)[0]
+        out[name] = dict(all=errors(img, ref, mask)['ciede2000'],
+                         inner=errors(img, ref, inner)['ciede2000'],
+                         band=errors(img, ref, band)['ciede2000'],
+                         band_lum=float((img[band] @ lum).mean() / (ref[band] @ lum).mean()),
+                         img=img)
+    out['px'] = (int(mask.sum()), int(inner.sum()), int(band.sum()))
+    return out
 
 
 def report(results, ref_spp, path):
@@ -185,6 +222,20 @@ def report(results, ref_spp, path):
             lines.append(f'| {r["name"]} | {row["config"]} | ' +
                          ' | '.join(floor_cells(row, 'all') + floor_cells(row, 'interior'))
                          + ' |')
+    lines += ['', 'The fur layer against the fibre strands (multi-bounce, depth 32; the layer\'s '
+              'hair with the light its single scattering loses back): converged (256 spp) mean '
+              'CIEDE2000 over the object with the layer\'s outline, its interior (eroded by 3) '
+              'and the silhouette band (a layer height either side of the skin\'s outline, as '
+              'in speed_vs_error.py), and the band\'s mean luminance over the strands\'.', '',
+              '| case | method | object | interior | silhouette band | band luminance / strands | pixels (object, interior, band) |',
+              '|---|---|---:|---:|---:|---:|---|']
+    for r in results:
+        px = r['layer']['px']
+        for name in ('fake fur', 'curved skin', 'curved + layer'):
+            e = r['layer'][name]
+            lines.append(f'| {r["name"]} | {name} | {e["all"]:.2f} | {e["inner"]:.2f} | '
+                         f'{e["band"]:.2f} | {e["band_lum"]:.3f} | '
+                         f'{px[0]:,}, {px[1]:,}, {px[2]:,} |')
     lines += ['', '| case | strands | strand geometry | fake fur | pixels (interior) |',
               '|---|---:|---:|---:|---:|']
     for r in results:
@@ -218,7 +269,9 @@ def main():
     for r in results:
         ms = r['rows'][1]
         panels.append(hstack([tonemap(r['rows'][0]['ref_img']), tonemap(ms['ref_img']),
-                              tonemap(ms['fake_img']), tonemap(r['rows'][2]['ref_img'])]))
+                              tonemap(ms['fake_img']),
+                              tonemap(r['layer']['curved + layer']['img']),
+                              tonemap(r['rows'][2]['ref_img'])]))
     widest = max(p.shape[1] for p in panels)
     sheet = np.concatenate([np.pad(p, ((0, 6), (0, widest - p.shape[1]), (0, 0)))
                             for p in panels])

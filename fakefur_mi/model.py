@@ -700,10 +700,18 @@ def multiple_scattering_albedo(e, p, alpha_e):
     alpha(E) (H_d + H_s(E)) + (1 - alpha(E)) S the white coat's albedo, C_ms = A^2 E_b /
     (1 - A (1 - E_b)) the geometric series of bounces of albedo A inside the coat, E_b
     the chance to leave after one. ``alpha_e`` is alpha(E)."""
+    c_ms, s_skin, h_d, h_s = multiple_scattering_series(e, p)
+    lost = dr.clip(1.0 - (alpha_e * (h_d + h_s) + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
+    return c_ms * lost
+
+
+def multiple_scattering_series(e, p):
+    """(C_ms, S, H_d, H_s(E)): the geometric series of bounces inside the coat that
+    colours its multiply scattered light, C_ms = A^2 E_b / (1 - A (1 - E_b)), and the
+    white coat's integrals it is made of (:func:`multiple_scattering_albedo`)."""
     kd_w, ks_w = white_weights(p)
     s_skin, h_d, mean_alpha = coat_quadrature(p, kd_w)
     h_s = coat_highlight(e, p, ks_w)
-    lost = dr.clip(1.0 - (alpha_e * (h_d + h_s) + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
     leave = dr.clip(mean_alpha * (h_d + h_s) + (1.0 - mean_alpha) * s_skin, 0.0, 1.0)
     hair = (p.hair_color * p.kd + p.specular_color * p.ks) * (0.5 * (p.reflect + p.transmit))
     albedo = dr.clip(hair * mean_alpha + p.skin_color * (p.kd_skin * (1.0 - mean_alpha)),
@@ -711,7 +719,7 @@ def multiple_scattering_albedo(e, p, alpha_e):
     denom = dr.maximum(1.0 - albedo * (1.0 - leave), 1e-6)
     c_ms = albedo * albedo * leave / denom
     c_ms = dr.select(albedo >= 1.0, 1.0, c_ms)  # white: the series sums to 1 exactly
-    return c_ms * lost
+    return c_ms, s_skin, h_d, h_s
 
 
 def specular_probability(e, p):
@@ -1008,3 +1016,68 @@ def layer_shadow(l, r, kappa_l, hair_count):
         sigma = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r, top)[0]
         tau += w * sigma
     return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))
+
+
+def layer_above(radius_base, radius_tip, z):
+    """The share of a hair's side-on area above the height fraction z of the layer,
+    for the linear taper of :func:`layer_taper`: int_z^1 w(u) du / w_mean."""
+    mean = 0.5 * (radius_base + radius_tip)
+    ok = mean > 0.0
+    g = 1.0 - z
+    above = radius_base * g + 0.5 * (radius_tip - radius_base) * (1.0 - z * z)
+    return dr.select(ok, above / dr.select(ok, mean, 1.0), g)
+
+
+def layer_lost(t, hairs, hair_count, curvature=None):
+    """1 - R: the share of the light that the hair met in the layer scatters (as the
+    white fibre) that single scattering loses, for the hair at the mean height of where
+    the chord meets it (the ``hairs`` of :func:`layer_chord` and their probabilities,
+    in a frame whose z is the layer's normal; t the roots' unit direction in it;
+    ``curvature`` the skin's shape operator in that frame, None on flat skin).
+
+    R is the share that leaves the layer, by the coat's 18 directions over each
+    hemisphere with the fibre's diffuse weight |T x L|, as a ratio to the same rule
+    with nothing in the way (so that it is exact where nothing shadows the hair). From
+    a hair at the height fraction z of the layer, light going up leaves through the
+    hairs above it, a coat of coverage D A_h above(z) |L x T| / L.z (Goldman's, for the
+    layer above z, thinned by the spread at the mean height above z); light going down
+    meets the skin, or over curved skin (a circle of the normal curvature along L, as
+    in :func:`layer_shadow`) passes above it and leaves after s through the layer's
+    mean extinction D A_h |L x T| / H (docs/MODEL.md, "The hair met": multiple
+    scattering)."""
+    vec = type(t)
+    up, down = [], []
+    norm = 0.0
+    for (qx, qy, qz), wq in MS_QUADRATURE:
+        s_up = dr.norm(dr.cross(t, vec(qx, qy, qz)))
+        s_down = dr.norm(dr.cross(t, vec(qx, qy, -qz)))
+        up.append((wq * s_up, s_up / qz))
+        if curvature is not None:
+            kappa = dr.maximum(normal_curvature(vec(qx, qy, -qz), curvature), 0.0)
+            down.append((wq * s_down, s_down, -qz, kappa))
+        norm = norm + wq * (s_up + s_down)
+    # the hair at the chord's mean height (lost is nearly linear in it), with the
+    # parameters there
+    def mean(f):
+        return sum(w * f(hair) for w, hair in hairs)
+
+    top = mean(lambda h: layer_top(h.length, dr.dot(h.t, h.n), h.kappa_t))
+    z_abs = dr.clip(mean(lambda h: h.z), 0.0, top)
+    z = z_abs / dr.maximum(top, TINY)
+    x = mean(lambda h: h.density * h.hair_area)
+    # the hairs above z, thinned by the spread at their mean height
+    x0 = x * layer_above(mean(lambda h: h.radius_base), mean(lambda h: h.radius_tip),
+                         z) * layer_spread(mean(lambda h: h.spread), 0.5 * (1.0 + z))
+    leave = 0.0
+    for wk, g in up:
+        leave = leave + wk * (1.0 - opacity(x0 * g, hair_count))
+    for wk, s_tl, mu, kappa in down:
+        radius = 1.0 / dr.maximum(kappa, 1e-3 / top)
+        r0 = radius + z_abs
+        passes = dr.square(r0 * mu) <= z_abs * (2.0 * radius + z_abs)
+        gap = (top - z_abs) * (2.0 * radius + top + z_abs)
+        out = dr.sqrt(gap + dr.square(r0 * mu)) - r0 * mu
+        through = 1.0 - opacity(x * s_tl / dr.maximum(top, TINY) * out, hair_count)
+        leave = leave + wk * dr.select(passes, through, 0.0)
+    lost = 1.0 - leave / dr.maximum(norm, EPS)
+    return dr.clip(lost, 0.0, 1.0)

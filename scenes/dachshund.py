@@ -30,6 +30,14 @@ FLOOR_Y = -4.73  # just below the paws (the mesh spans y in [-4.717, 4.717])
 # while the case study's figures are named by, and show, their fur colour.
 FIGURE_DENSITY = 20.0
 
+# The close-up's fur layer past the skin (the coat's ``shell``, README "The fur layer
+# past the skin") needs the hairs' length, which Table 1 does not give: hairs 0.3 long
+# (about 7 mm on this 28-unit dog), tapering 2:1, with Table 1's area A_h = l (r_b + r_t)
+# = 0.15. At the close-up's scale the layer stands 5-10 pixels past the outline; in the
+# figures it would be 1-2 pixels, and they keep Goldman's skin alone.
+HAIR_LENGTH = 0.3
+HAIR_AREA = 0.15
+
 # Colours of the case study's figures, sRGB 8-bit (hair, skin).
 FIGURES = {
     'fig4': ((209, 146, 117), (255, 182, 193)),
@@ -53,7 +61,7 @@ SCENES = {
     # the head and shoulder against the sky: the silhouettes, where alpha -> 1
     'closeup': dict(colors=FIGURES['fig4'], origin=(22.0, 6.0, -15.0), target=(9.0, 2.5, 0.0),
                     fov=40.0, size=(640, 400), key_from=KEY_FROM, irradiance=IRRADIANCE,
-                    ambient=AMBIENT, floor=0.45, density=FIGURE_DENSITY),
+                    ambient=AMBIENT, floor=0.45, density=FIGURE_DENSITY, layer=True),
     # lit from behind and above, across the hair: the coat's forward scattering
     # makes a rim of light along the back and the head
     'backlit': dict(colors=FIGURES['fig4'], origin=(1, 14, -43), target=(0, 0, 0), fov=42.0,
@@ -67,17 +75,24 @@ def rgb(srgb8):
     return {'type': 'rgb', 'value': list(srgb8_to_linear(*srgb8))}
 
 
-def fur(hair, skin, density):
-    """Table 1's fakefur, with the hair direction from the mesh."""
-    return {
+def fur(hair, skin, density, layer=False):
+    """Table 1's fakefur, with the hair direction from the mesh; with ``layer``, its
+    area as hairs HAIR_LENGTH long, the fur layer past the skin and curved skin."""
+    d = {
         'type': 'fakefur',
         'hair_color': rgb(hair),
         'skin_color': rgb(skin),
         'kd': 0.5, 'ks': 0.5, 'kd_skin': 1.0,
-        'density': density, 'hair_area': 0.15, 'hair_count': 100,
+        'density': density, 'hair_area': HAIR_AREA, 'hair_count': 100,
         'tangent': {'type': 'mesh_attribute', 'name': 'vertex_hair'},
         'tangent_space': 'world',
     }
+    if layer:
+        width = HAIR_AREA / HAIR_LENGTH  # r_b + r_t
+        d.pop('hair_area')
+        d.update(length=HAIR_LENGTH, radius_base=width * 2 / 3, radius_tip=width / 3,
+                 shell=True, curved=True)
+    return d
 
 
 def make_scene(name, density=None):
@@ -100,7 +115,8 @@ def make_scene(name, density=None):
             'film': {'type': 'hdrfilm', 'width': s['size'][0], 'height': s['size'][1],
                      'rfilter': {'type': 'gaussian'}},
         },
-        'dog': {'type': 'ply', 'filename': MESH, 'bsdf': fur(hair, skin, density)},
+        'dog': {'type': 'ply', 'filename': MESH,
+                'bsdf': fur(hair, skin, density, s.get('layer', False))},
         'floor': {'type': 'rectangle',
                   'to_world': T().translate([0, FLOOR_Y, 0]).rotate([1, 0, 0], -90).scale(500),
                   'bsdf': {'type': 'diffuse', 'reflectance': {'type': 'rgb',

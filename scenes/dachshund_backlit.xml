@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!--  Backlit: the key light from behind and above, across the hair, rims the back and the
-         head with forward-scattered light. Figure 4 colours, a full coat (density 10).
+         head with forward-scattered light. Figure 4 colours, a full coat (density 20).
       Table 1 of the case study: hair area 0.15, 100 hairs, Kd 0.5, Ks 0.5, Kd_skin 1.0;
       the hair direction comes from the mesh (vertex_hair, world space).
       Colours are the sRGB 8-bit values decoded to linear (colour-science).

@@ -1,6 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!--  Close-up of the head and shoulder against the sky, where the coat turns edge-on
-         (alpha -> 1): Figure 4 colours, a full coat (density 10).
+         (alpha -> 1): Figure 4 colours, a full coat (density 20), and the fur layer past
+         the skin: a soft rim of hair beyond the outline (fakefur_mi.load_file and the
+         fakefur command grow it and render with volpath; mi.load_file renders the coat
+         alone).
       Table 1 of the case study: hair area 0.15, 100 hairs, Kd 0.5, Ks 0.5, Kd_skin 1.0;
       the hair direction comes from the mesh (vertex_hair, world space).
       Colours are the sRGB 8-bit values decoded to linear (colour-science).
@@ -37,8 +40,14 @@
             <float name="ks" value="0.5"/>
             <float name="kd_skin" value="1.0"/>
             <float name="density" value="$density"/>
-            <float name="hair_area" value="0.15"/>
+            <!-- Table 1's hair area 0.15 as hairs 0.3 long tapering 2:1, for the fur
+                 layer past the skin (shell) over curved skin -->
+            <float name="length" value="0.3"/>
+            <float name="radius_base" value="0.333333333"/>
+            <float name="radius_tip" value="0.166666667"/>
             <integer name="hair_count" value="100"/>
+            <boolean name="shell" value="true"/>
+            <boolean name="curved" value="true"/>
             <texture type="mesh_attribute" name="tangent">
                 <string name="name" value="vertex_hair"/>
             </texture>

@@ -455,6 +455,93 @@ def test_the_rim_is_as_bright_as_strands(variant_llvm_ad_rgb, tmp_path):
         assert img[m].mean() / ref[m].mean() == pytest.approx(1.0, abs=0.04), (a, b)
 
 
+def layer_furnace(density_area, multiple_scattering, res=128):
+    """A sphere under a non-absorbing coat with the layer (hairs 0.1 long, T = (1, 0, 1),
+    curved skin) in a white environment, volpath to depth 64: (image, the distance of
+    each pixel's ray from the sphere's centre, the layer's height)."""
+    length, rb, rt = 0.1, 2e-3, 1e-3
+    bsdf = {'type': 'fakefur', 'hair_color': 1.0, 'skin_color': 1.0, 'specular_color': 1.0,
+            'kd_skin': 1.0, 'kd': 0.5, 'ks': 0.5, 'density': density_area / (length * (rb + rt)),
+            'length': length, 'radius_base': rb, 'radius_tip': rt, 'tangent': [1.0, 0.0, 1.0],
+            'multiple_scattering': multiple_scattering, 'shell': True, 'curved': True}
+    d = sphere_scene(bsdf, res=res)
+    d['integrator']['max_depth'] = 64
+    d.pop('key')
+    d['ambient'] = {'type': 'constant', 'radiance': 1.0}
+    img = np.array(mi.render(fakefur_mi.load_dict(d), spp=256, seed=3))[..., :3].mean(axis=2)
+    ys, xs = np.mgrid[0:res, 0:res]
+    f = 0.5 * res / math.tan(math.radians(15.0))
+    ray = np.stack([(xs + 0.5 - res / 2) / f, np.ones((res, res)), (ys + 0.5 - res / 2) / f], -1)
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    o = np.array([0.0, -4.5, 0.0])
+    closest = np.linalg.norm(o + (-(ray @ o))[..., None] * ray, axis=-1)
+    top = float(model.layer_top(length, math.sqrt(0.5), 1.0))
+    return img, closest, top
+
+
+@pytest.mark.parametrize('density_area', [0.5, 3.0])
+def test_a_non_absorbing_layer_returns_all_light_in_a_white_furnace(variant_llvm_ad_rgb,
+                                                                    density_area):
+    """The energy issue's furnace for the layer's rim: rays that pass the skin inside the
+    layer of a coat that absorbs nothing return all the light, as the coat's own
+    interior does, where the coat has multiple scattering (the layer's hair then gets
+    the light that its single scattering loses to the layer's shadow and the skin:
+    model.layer_lost). By distance past the skin's outline, in quarters of the layer's
+    height: within 4 % of 1 (measured 0.999-1.027; without it 0.22-0.74, the rim a dark
+    line round a bright coat; the coat inside 1.003 and 1.033). Goldman's single
+    scattering keeps losing it (0.26-0.84)."""
+    img, closest, top = layer_furnace(density_area, True)
+    # the coat inside the outline (its own multiple scattering: 0.986-1.036 in its tests)
+    assert img[closest < 0.95].mean() == pytest.approx(1.0, abs=0.04)
+    for a in (0.0, 0.25, 0.5, 0.75):
+        m = (closest > 1.0 + a * top) & (closest < 1.0 + (a + 0.25) * top)
+        assert m.sum() > 100
+        assert img[m].mean() == pytest.approx(1.0, abs=0.04), a
+    single, _, _ = layer_furnace(density_area, False)
+    m = (closest > 1.0) & (closest < 1.0 + 0.5 * top)
+    assert single[m].mean() < 0.9
+
+
+def test_the_layers_lost_light_is_its_integral(variant_llvm_ad_rgb):
+    check_layer_lost()
+
+
+def test_the_layers_lost_light_in_a_scalar_variant(variant_scalar_rgb):
+    check_layer_lost()
+
+
+def check_layer_lost():
+    """model.layer_lost against the integral it approximates, by a 400 x 800 midpoint
+    grid over the sphere in float64 (numpy): from a hair at the height fraction z over
+    flat skin, 1 - int_up |T x L| e^(-x(z) |T x L| / L.z) dL / int |T x L| dL, with x(z)
+    the tapered hairs' coverage above z: within 0.005 (the 18-direction rule; measured
+    0.0022 at most over 4 coats and 3 heights)."""
+    th = (np.arange(400) + 0.5) / 400 * np.pi
+    ph = (np.arange(800) + 0.5) / 800 * 2 * np.pi
+    th, ph = np.meshgrid(th, ph, indexing='ij')
+    dw = np.sin(th) * (np.pi / 400) * (2 * np.pi / 800)
+    L = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    rb, rt, length = 2e-3, 1e-3, 0.1
+    for t, x_all in (((1.0, 0.0, 1.0), 0.5), ((1.0, 0.0, 1.0), 3.0), ((0.3, 1.0, 0.2), 1.0),
+                     ((0.0, 0.1, 1.0), 0.3)):
+        t = np.array(t) / np.linalg.norm(t)
+        tv = mi.Vector3f(*[float(c) for c in t])
+        s_tl = np.linalg.norm(np.cross(L, t), axis=-1)
+        h = length * max(t[2], model.LAYER_TZ_MIN)
+        for z in (0.05, 0.4, 0.9):
+            above = (rb * (1 - z) + 0.5 * (rt - rb) * (1 - z * z)) / (0.5 * (rb + rt))
+            up = L[..., 2] > 0
+            trans = np.exp(-x_all * above * s_tl[up] / L[..., 2][up])
+            want = 1.0 - (s_tl[up] * trans * dw[up]).sum() / (s_tl * dw).sum()
+            hair = model.LayerEnd(n=mi.Vector3f(0, 0, 1), t=tv, z=mi.Float(z * h),
+                                  density=mi.Float(x_all / (length * (rb + rt))),
+                                  hair_area=mi.Float(length * (rb + rt)), length=mi.Float(length),
+                                  radius_base=mi.Float(rb), radius_tip=mi.Float(rt),
+                                  spread=mi.Float(1.0), kappa_t=mi.Float(0.0))
+            got = model.layer_lost(tv, [(1.0, hair)], mi.Float(0.0))
+            assert float(np.ravel(got)[0]) == pytest.approx(want, abs=0.005), (t, x_all, z)
+
+
 def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
     """Crossing the layer from top to skin, sigma h / w.z is Goldman's x(w)."""
     rng = np.random.default_rng(2)

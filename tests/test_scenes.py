@@ -201,6 +201,29 @@ def test_table1_parameters(variant_llvm_ad_rgb):
         assert np.allclose(m[:3, 3], [1, 1, -45], atol=1e-4)
 
 
+def test_the_closeup_has_the_fur_layer_with_table1s_coat(variant_llvm_ad_rgb):
+    """The close-up gives Table 1's hair area as hairs HAIR_LENGTH long, so that the
+    fur layer past the skin grows (fakefur_mi's loader: a shell at the hairs' height,
+    over curved skin, volpath), and Mitsuba's own loader renders the same coat alone."""
+    import mitsuba as mi
+    import fakefur_mi
+    path = os.path.join(SCENES, 'dachshund_closeup.xml')
+    p = mi.traverse(mi.load_file(path))
+    length = p['dog.bsdf.length.value'][0]
+    area = length * (p['dog.bsdf.radius_base.value'][0] + p['dog.bsdf.radius_tip.value'][0])
+    assert length == pytest.approx(dachshund.HAIR_LENGTH, rel=1e-6)
+    assert area == pytest.approx(0.15, rel=1e-6)
+    assert p['dog.bsdf.density.value'][0] == dachshund.FIGURE_DENSITY
+    scene = fakefur_mi.load_file(path)
+    shells = [s for s in scene.shapes() if s.id().endswith('_shell')]
+    assert len(shells) == 1 and 'Volumetric' in str(scene.integrator())
+    dog = next(s for s in scene.shapes() if s.id() == 'dog')
+    assert dog.bsdf().m_curved and shells[0].face_count() == dog.face_count()
+    # the shell stands past the skin (the tips of hairs 0.3 long, lifted 11 degrees)
+    grow = np.array(shells[0].bbox().max) - np.array(dog.bbox().max)
+    assert np.all(grow > 0.02) and np.all(grow < dachshund.HAIR_LENGTH)
+
+
 def test_python_scene_rejects_unknown_parameter():
     with pytest.raises(TypeError):
         dachshund.make_scene('fig4', densty=2)

@@ -39,7 +39,8 @@ from outside is followed through the layer (against ``layer`` and ``skin``):
   when the coat has ``multiple_scattering``), taken where the chord meets it (its
   direction and height at each node, with the probability that the first hair is
   there) and under the layer's own shadow along L from there (docs/MODEL.md, "The
-  hair met").
+  hair met"); with ``multiple_scattering``, the light that this single scattering
+  loses to the layer and the skin comes back as the coat's does (model.layer_lost).
 
 Rays from inside the layer (from the skin, or a hair) pass unchanged: the skin's
 BSDF already holds the coat's effect on them. The shell has a null component
@@ -325,6 +326,14 @@ def make_shell_class(mi):
                 d, g = model.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
                 shade = w * model.layer_shadow(l, hair, kappa_l, p.hair_count)
                 diffuse, glossy = diffuse + d * shade, glossy + g * shade
+            if self.m_fibre:
+                # the light that single scattering loses (the layer's shadow on the hair,
+                # the skin under it), back as multiply scattered light, as the coat's:
+                # lost C_ms L.z / pi about the layer's normal
+                c_ms = model.multiple_scattering_series(e, p)[0]
+                lost = model.layer_lost(p.tangent, p.layer_hairs, p.hair_count,
+                                         getattr(p, 'curvature', None))
+                diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * model.INV_PI)
             return diffuse, glossy
 
         def _hair_pdf(self, si, p, wo, uniform):
