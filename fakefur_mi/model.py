@@ -916,7 +916,7 @@ def layer_chord(d, a, b, distance):
     hair: at each node, with the probability that the first hair is in the node's cell
     (its share of the weights) given a hair is met, e^-tau_before (1 - e^-tau_cell) /
     (1 - e^-tau), a list of (probability, LayerEnd with n, t the roots' direction, t_e
-    the hairs' direction there, z the height above the skin).
+    the hairs' direction there, z the height above the skin, top the layer's top).
 
     Between the ends the frame turns about n_a x n_b, as over a sphere or a cylinder:
     the normal and each end's tangent are carried by that turn, and the chord dips
@@ -936,7 +936,7 @@ def layer_chord(d, a, b, distance):
         met = dr.exp(-tau * distance) * -expm1(-step * distance)
         tau += step
         hairs.append((met, LayerEnd(**dict(q.__dict__, n=n, t=root, t_e=t_e,
-                                           z=dr.clip(z, 0.0, top)))))
+                                           z=dr.clip(z, 0.0, top), top=top))))
     alpha = -expm1(-tau * distance)
     some = alpha > 0.0
     hairs = [(dr.select(some, met / dr.select(some, alpha, 1.0), w), hair)
@@ -1032,8 +1032,9 @@ def layer_lost(t, hairs, hair_count, curvature=None):
     """1 - R: the share of the light that the hair met in the layer scatters (as the
     white fibre) that single scattering loses, for the hair at the mean height of where
     the chord meets it (the ``hairs`` of :func:`layer_chord` and their probabilities,
-    in a frame whose z is the layer's normal; t the roots' unit direction in it;
-    ``curvature`` the skin's shape operator in that frame, None on flat skin).
+    each with the layer's ``top`` there, in a frame whose z is the layer's normal; t
+    the roots' unit direction in it; ``curvature`` the skin's shape operator in that
+    frame, None on flat skin).
 
     R is the share that leaves the layer, by the coat's 18 directions over each
     hemisphere with the fibre's diffuse weight |T x L|, as a ratio to the same rule
@@ -1061,7 +1062,7 @@ def layer_lost(t, hairs, hair_count, curvature=None):
     def mean(f):
         return sum(w * f(hair) for w, hair in hairs)
 
-    top = mean(lambda h: layer_top(h.length, dr.dot(h.t, h.n), h.kappa_t))
+    top = mean(lambda h: h.top)
     z_abs = dr.clip(mean(lambda h: h.z), 0.0, top)
     z = z_abs / dr.maximum(top, TINY)
     x = mean(lambda h: h.density * h.hair_area)

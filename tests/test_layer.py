@@ -534,6 +534,7 @@ def check_layer_lost():
             trans = np.exp(-x_all * above * s_tl[up] / L[..., 2][up])
             want = 1.0 - (s_tl[up] * trans * dw[up]).sum() / (s_tl * dw).sum()
             hair = model.LayerEnd(n=mi.Vector3f(0, 0, 1), t=tv, z=mi.Float(z * h),
+                                  top=mi.Float(h),
                                   density=mi.Float(x_all / (length * (rb + rt))),
                                   hair_area=mi.Float(length * (rb + rt)), length=mi.Float(length),
                                   radius_base=mi.Float(rb), radius_tip=mi.Float(rt),
