@@ -976,6 +976,23 @@ def hair_lobes(p, t, e, l, fibre):
     return diffuse * fdir, glossy * fdir
 
 
+def _line_over_skin(z, top, kappa, mu):
+    """(r0, s, meets): a straight line from height z in the layer of top ``top``, at
+    cos mu to the normal, over skin whose normal section along it is a circle of radius
+    R = 1/kappa (at most 1000 top: flat skin): r0 = R + z, its distance from the
+    circle's centre; s, how far it runs to the layer's top (radius R + top); and
+    whether it meets the skin first (going down)."""
+    radius = 1.0 / dr.maximum(kappa, 1e-3 / top)
+    r0 = radius + z
+    # to the top: r0^2 + 2 r0 s mu + s^2 = (R + H)^2, the gap (R + H)^2 - r0^2 >= 0
+    gap = (top - z) * (2.0 * radius + top + z)
+    root = dr.sqrt(gap + dr.square(r0 * mu))
+    out = dr.select(mu >= 0.0, gap / dr.maximum(root + r0 * mu, TINY), root - r0 * mu)
+    # the skin, going down: where r0^2 mu^2 > z (2 R + z)
+    meets = (mu < 0.0) & (dr.square(r0 * mu) > z * (2.0 * radius + z))
+    return r0, out, meets
+
+
 def layer_shadow(l, r, kappa_l, hair_count):
     """The layer's own shadow on the hair that a chord past the skin meets: the
     transmittance along L from the hair ``r`` (:func:`layer_chord`'s, in any frame with
@@ -991,17 +1008,10 @@ def layer_shadow(l, r, kappa_l, hair_count):
     form), as the coat's opacity (docs/MODEL.md, "The hair met")."""
     n = r.n
     top = layer_top(r.length, dr.dot(r.t, n), r.kappa_t)
-    radius = 1.0 / dr.maximum(kappa_l, 1e-3 / top)
     z = dr.clip(r.z, 0.0, top)
-    r0 = radius + z
     mu = dr.clip(dr.dot(l, n), -1.0, 1.0)
     sin_mu = dr.sqrt(dr.maximum(1.0 - mu * mu, 0.0))
-    # to the top: r0^2 + 2 r0 s mu + s^2 = (R + H)^2, the gap (R + H)^2 - r0^2 >= 0
-    gap = (top - z) * (2.0 * radius + top + z)
-    root = dr.sqrt(gap + dr.square(r0 * mu))
-    out = dr.select(mu >= 0.0, gap / dr.maximum(root + r0 * mu, TINY), root - r0 * mu)
-    # the skin, going down: where r0^2 mu^2 > z (2 R + z)
-    hit = (mu < 0.0) & (dr.square(r0 * mu) > z * (2.0 * radius + z))
+    r0, out, hit = _line_over_skin(z, top, kappa_l, mu)
     axis = dr.cross(n, l)
     a2 = dr.squared_norm(axis)
     k = axis * dr.rsqrt(dr.select(a2 > EPS * EPS, a2, 1.0))
@@ -1073,12 +1083,8 @@ def layer_lost(t, hairs, hair_count, curvature=None):
     for wk, g in up:
         leave = leave + wk * (1.0 - opacity(x0 * g, hair_count))
     for wk, s_tl, mu, kappa in down:
-        radius = 1.0 / dr.maximum(kappa, 1e-3 / top)
-        r0 = radius + z_abs
-        passes = dr.square(r0 * mu) <= z_abs * (2.0 * radius + z_abs)
-        gap = (top - z_abs) * (2.0 * radius + top + z_abs)
-        out = dr.sqrt(gap + dr.square(r0 * mu)) - r0 * mu
+        _, out, meets = _line_over_skin(z_abs, top, kappa, mu)
         through = 1.0 - opacity(x * s_tl / dr.maximum(top, TINY) * out, hair_count)
-        leave = leave + wk * dr.select(passes, through, 0.0)
+        leave = leave + wk * dr.select(meets, 0.0, through)
     lost = 1.0 - leave / dr.maximum(norm, EPS)
     return dr.clip(lost, 0.0, 1.0)

@@ -317,8 +317,9 @@ def make_shell_class(mi):
             if ctx.mode == mi.TransportMode.Importance:
                 e, l = l, e
             kappa_l = 0.0  # the skin's normal curvature along L, for the shadow
-            if getattr(p, 'curvature', None) is not None:
-                kappa_l = dr.maximum(model.normal_curvature(l, p.curvature), 0.0)
+            curvature = getattr(p, 'curvature', None)
+            if curvature is not None:
+                kappa_l = dr.maximum(model.normal_curvature(l, curvature), 0.0)
             diffuse = glossy = 0.0
             # the hair the ray meets, over where it meets it on the chord: its direction
             # there, and the layer's own shadow on it along L
@@ -331,8 +332,7 @@ def make_shell_class(mi):
                 # the skin under it), back as multiply scattered light, as the coat's:
                 # lost C_ms L.z / pi about the layer's normal
                 c_ms = model.multiple_scattering_series(e, p)[0]
-                lost = model.layer_lost(p.tangent, p.layer_hairs, p.hair_count,
-                                         getattr(p, 'curvature', None))
+                lost = model.layer_lost(p.tangent, p.layer_hairs, p.hair_count, curvature)
                 diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * model.INV_PI)
             return diffuse, glossy
 
