@@ -1,10 +1,16 @@
 """The fur layer's cost: fake fur with the layer against fake fur alone, at equal spp.
 
 The Dachshund, as shipped (Figure 4: multiple scattering, ``path`` to depth 6) and
-as speed_vs_error.py compares it with strands (single scattering, depth 2). Three
+as speed_vs_error.py compares it with strands (single scattering, depth 2). Four
 configurations each: fake fur with Mitsuba's ``path`` (what a scene without the
 layer renders with), fake fur with ``volpath`` (the integrator the layer needs, no
-layer: what volpath alone costs), fake fur with the layer (``volpath``); Figure 4's
+layer: what volpath alone costs), the bare shell (``volpath``: the layer's shell in
+the scene and its BSDF called as in a render, but with no chord: the shell answers
+every ray from outside with the coat at its own point, so that the rays are those of
+fake fur alone, on skin a layer's height out (at 64 spp on Figure 4 its image's mean is
+0.996x fake fur's); what the shell's geometry and calls cost before any of the layer's
+work, the floor of any design with a shell under ``volpath``), fake fur with the
+layer (``volpath``); Figure 4's
 A_h = 0.15 given as hairs 0.3 long (the same coat: the layer needs the length). Every
 render runs in a fresh process (Dr.Jit compiles a virtual call over every BSDF
 that exists in the process, so a process that has loaded more scenes renders each
@@ -29,9 +35,23 @@ import sys
 
 from common import HERE, RESULTS, machine, set_up
 
-CONFIGS = ('fake fur, path', 'fake fur, volpath', 'fake fur + layer, volpath')
+CONFIGS = ('fake fur, path', 'fake fur, volpath', 'bare shell, volpath',
+           'fake fur + layer, volpath')
 SETUPS = ('Figure 4 as shipped (multiple scattering, depth 6)',
           'single scattering, depth 2 (speed_vs_error.py)')
+
+
+def bare_shell(cls):
+    """Give the shell class (of this process only) a chord that ends at the shell: a
+    ray from outside is taken to reach the skin there, and the coat is evaluated at
+    the shell's own point (no walk, trace or outline)."""
+    import drjit as dr
+
+    def chord(self, si, active):
+        d = si.to_world(-si.wi)
+        entering = active & (dr.dot(si.n, d) < 0.0)
+        return si, entering, entering & False, d
+    cls._chord = chord
 
 
 def child(config, setup, counts):
@@ -54,8 +74,10 @@ def child(config, setup, counts):
         fur.update(length=0.3, radius_base=fur['hair_area'] / 0.3 * 2 / 3,
                    radius_tip=fur['hair_area'] / 0.3 / 3)
         fur.pop('hair_area')
-    if 'layer' in config:
+    if 'layer' in config or 'shell' in config:
         fur['shell'] = True
+    if 'bare shell' in config:
+        bare_shell(fakefur_mi.registry.fakefur_class('fakefur_shell'))
     scene = fakefur_mi.load_dict(d)
     out = {}
     for spp in counts:
@@ -103,9 +125,10 @@ def main():
              f'rounds. "Per sample": the difference of the two times over {hi - lo} spp (what '
              'a converged render pays; the rest of a render\'s time is the integrator\'s '
              'tracing, once per render).', '',
-             '| scene | spp | fake fur, path | fake fur, volpath | fake fur + layer, volpath '
-             '| layer vs fake fur (path) | layer vs fake fur (volpath) |',
-             '|---|---|---:|---:|---:|---:|---:|']
+             '| scene | spp | fake fur, path | fake fur, volpath | bare shell, volpath '
+             '| fake fur + layer, volpath | layer vs fake fur (path) '
+             '| layer vs fake fur (volpath) | bare shell vs fake fur (path) |',
+             '|---|---|---:|---:|---:|---:|---:|---:|---:|']
     for s in SETUPS:
         m = {(c, n): statistics.median(times[(s, c, n)]) for c in CONFIGS for n in (lo, hi)}
         rows = [(str(n), [m[(c, n)] for c in CONFIGS], ' s') for n in (lo, hi)]
@@ -113,7 +136,8 @@ def main():
                      [(m[(c, hi)] - m[(c, lo)]) / (hi - lo) * 1e3 for c in CONFIGS], ' ms'))
         for label, t, unit in rows:
             lines.append(f'| {s} | {label} | {t[0]:.3f}{unit} | {t[1]:.3f}{unit} | '
-                         f'{t[2]:.3f}{unit} | **{t[2] / t[0]:.2f}x** | {t[2] / t[1]:.2f}x |')
+                         f'{t[2]:.3f}{unit} | {t[3]:.3f}{unit} | **{t[3] / t[0]:.2f}x** | '
+                         f'{t[3] / t[1]:.2f}x | {t[2] / t[0]:.2f}x |')
     path = os.path.join(RESULTS, 'layer_cost.md')
     with open(path, 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
