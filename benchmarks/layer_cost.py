@@ -48,7 +48,7 @@ def bare_shell(cls):
     import drjit as dr
 
     def chord(self, si, active):
-        d = si.to_world(-si.wi)
+        d = self.follow(si).d  # the ray's direction, as the shell's own chord takes it
         entering = active & (dr.dot(si.n, d) < 0.0)
         return si, entering, entering & False, d
     cls._chord = chord
