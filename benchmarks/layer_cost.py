@@ -7,8 +7,8 @@ layer renders with), fake fur with ``volpath`` (the integrator the layer needs, 
 layer: what volpath alone costs), the bare shell (``volpath``: the layer's shell in
 the scene and its BSDF called as in a render, but with no chord: the shell answers
 every ray from outside with the coat at its own point, so that the rays are those of
-fake fur alone, on skin a layer's height out (at 64 spp on Figure 4 its image's mean is
-0.996x fake fur's); what the shell's geometry and calls cost before any of the layer's
+fake fur alone, on skin a layer's height out (at 64 spp on Figure 4 its image's mean
+was 0.996x fake fur's, in a one-off check on 2026-12-15); what the shell's geometry and calls cost before any of the layer's
 work, the floor of any design with a shell under ``volpath``), fake fur with the
 layer (``volpath``); Figure 4's
 A_h = 0.15 given as hairs 0.3 long (the same coat: the layer needs the length). Every
