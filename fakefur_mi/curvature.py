@@ -17,6 +17,7 @@ from .params import FakeFurError
 
 DIAGONAL = 'vertex_curvature'
 SHEAR = 'vertex_curvature_shear'
+DIVERGENCE = 'vertex_hair_divergence'
 
 
 def mesh_arrays(mi, shape):
@@ -106,6 +107,39 @@ def shape_operator(v, f, n):
     return proj @ kv @ proj
 
 
+def hair_divergence(v, f, n, t):
+    """Per-vertex surface divergence of the tangential part of a hair field (V,) of a
+    triangle mesh: ``t`` (V, 3) the hair direction at the vertices (normalised here),
+    ``n`` the unit vertex normals. T_t = T - (T.n) n at each vertex, interpolated
+    linearly over each face, has the divergence sum_i grad(lambda_i) . T_t,i there
+    (lambda_i the barycentric coordinates); averaged over the faces around a vertex by
+    area. The curvature's own spreading of the hairs, along the normal, is the coat's
+    thinning with height (docs/MODEL.md, "The hair field's divergence")."""
+    v = np.asarray(v, np.float64)
+    n = np.asarray(n, np.float64)
+    f = np.asarray(f, np.int64)
+    t = np.asarray(t, np.float64)
+    t = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-30)
+    tt = t - np.sum(t * n, 1)[:, None] * n
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    fn = np.cross(p1 - p0, p2 - p0)
+    area2 = np.linalg.norm(fn, axis=1)
+    unit = fn / np.maximum(area2, 1e-30)[:, None]
+    div = np.zeros(len(f))
+    for k in range(3):
+        # grad lambda_k = N x (opposite edge) / (2 A), the edge from corner k+1 to k+2
+        edge = v[f[:, (k + 2) % 3]] - v[f[:, (k + 1) % 3]]
+        grad = np.cross(unit, edge) / np.maximum(area2, 1e-30)[:, None]
+        div += np.sum(grad * tt[f[:, k]], 1)
+    area = 0.5 * area2
+    out = np.zeros(len(v))
+    weight = np.zeros(len(v))
+    for k in range(3):
+        np.add.at(out, f[:, k], div * area)
+        np.add.at(weight, f[:, k], area)
+    return out / np.maximum(weight, 1e-30)
+
+
 def packed(k):
     """(diagonal (..., 3), shear (..., 3)) of symmetric operators k (..., 3, 3)."""
     k = 0.5 * (k + np.swapaxes(k, -1, -2))
@@ -138,6 +172,27 @@ def mesh_curvature(mi, shape):
                  for name in (DIAGONAL, SHEAR))
 
 
+def mesh_divergence(mi, shape, attribute):
+    """Add the hair field's divergence (mesh attribute ``attribute``, world space) to a
+    mesh as an attribute; the mesh_attribute texture that reads it."""
+    if not shape.has_attribute(DIVERGENCE):
+        v, f, n = mesh_arrays(mi, shape)
+        t = np.array(shape.attribute_buffer(attribute), np.float64).reshape(-1, 3)
+        shape.add_attribute(DIVERGENCE, 1,
+                            hair_divergence(v, f, n, t).astype(np.float32).ravel())
+    return mi.load_dict({'type': 'mesh_attribute', 'name': DIVERGENCE})
+
+
+def field_attribute(coat):
+    """The world-space vertex attribute that holds ``coat``'s hair direction, or None
+    (a constant, local or combed tangent: no field known at the vertices)."""
+    name = getattr(coat, 'm_tangent_attribute', None)
+    if name is None or getattr(coat, 'm_tangent_space', None) != 'world' \
+            or not name.startswith('vertex_'):
+        return None
+    return name
+
+
 def with_curvature(scene):
     """Give each coat with ``curved`` (and no curvature of its own) its shape's
     curvature; ``scene`` is changed in place and returned. A coat on several shapes
@@ -164,10 +219,14 @@ def with_curvature(scene):
                     'coats): give them coats that differ, or load with optimize=False')
             if mesh:
                 mesh_curvature(mi, shape)  # the same textures read this mesh's own
+                if field_attribute(coat) and not coat.m_divergence_given:
+                    mesh_divergence(mi, shape, field_attribute(coat))
             continue
         seen[id(coat)] = (coat, shape.id(), mesh, const)
         if mesh:
             coat.set_curvature(*mesh_curvature(mi, shape))
+            if field_attribute(coat) and not coat.m_divergence_given:
+                coat.set_divergence(mesh_divergence(mi, shape, field_attribute(coat)))
         else:
             coat.set_curvature(*((dr.opaque(mi.Vector3f, [float(c) for c in x]), None)
                                  for x in (const[:3], const[3:])))

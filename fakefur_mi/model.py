@@ -211,6 +211,17 @@ def height(c, kappa, s):
                                  + 1.0)
 
 
+def hair_field_spread(divergence, along):
+    """The density of the hairs a distance ``along`` from their roots over a skin
+    point, as a share of the roots' own: max(1 - delta along, 0), delta = div T_t, the
+    surface divergence of the tangential part of the hair direction at the point
+    (docs/MODEL.md, "The hair field's divergence"). Such a hair grew from a root about
+    ``along T_t`` behind the point; the roots of the hairs that reach a patch there
+    covered 1 - delta along of its area, to first order, and exactly in a radial
+    field (roots at radius r - along |T_t| for a patch at radius r)."""
+    return dr.maximum(1.0 - divergence * along, 0.0)
+
+
 def curved_path(v, p):
     """x(V) over curved skin: the expected number of hairs that the straight path from the
     skin along V meets before it leaves the layer (docs/MODEL.md, "Curved skin").
@@ -224,9 +235,13 @@ def curved_path(v, p):
     the extinction is D A_h / l |V' x T'| / sin e times their taper and their thinning
     with height (1 / (1 + 2 H z + K z^2): H, K the mean and Gaussian curvature), V'
     the path's direction in the frame of the skin under it (turned by the angle the
-    normal turns), T' the hair there; Gauss-Legendre in sqrt(s). On flat skin this
-    is exactly D A_h g(V). ``p`` holds density, hair_area, length, radius_base,
-    radius_tip, tangent and curvature = (k_xx, k_xy, k_yy).
+    normal turns), T' the hair there; Gauss-Legendre in sqrt(s). Where ``p``
+    carries the hair field's divergence (``p.divergence``, delta = div T_t in 1 / scene
+    units) the hairs there grew from roots behind the path, which they left spreading
+    apart (delta > 0) or drawing together (delta < 0): times :func:`hair_field_spread`.
+    On flat skin without divergence this is exactly D A_h g(V). ``p`` holds density,
+    hair_area, length, radius_base, radius_tip, tangent and curvature = (k_xx, k_xy,
+    k_yy), and may hold divergence.
 
     Returns (kappa, nodes): the skin's normal curvature along V (>= 0) and the
     quadrature's nodes as (s, dx) pairs, s the distance along the path and dx its share
@@ -250,6 +265,7 @@ def curved_path(v, p):
     inv_t = dr.rsqrt(dr.select(ok_t, qt, 1.0))
     mean = 0.5 * (k[0] + k[2])
     gauss = k[0] * k[2] - k[1] * k[1]
+    divergence = getattr(p, 'divergence', None)
     sigma0 = p.density * p.hair_area / p.length
     nodes = []
     for f, w in CURVED_NODES:
@@ -273,6 +289,8 @@ def curved_path(v, p):
                       dr.select(ok_t, t.y * inv_t * cos_e, 0.0), dr.select(ok_t, sin_d, 1.0))
         thin = 1.0 / dr.maximum(1.0 + 2.0 * mean * z + gauss * z * z, 1e-3)
         taper = layer_taper(p.radius_base, p.radius_tip, along / dr.maximum(p.length, TINY))
+        if divergence is not None:  # the hair field spreads or gathers its hairs
+            thin = thin * hair_field_spread(divergence, along)
         nodes.append((s, sigma0 * s_exit * w
                       * (dr.norm(dr.cross(v_b, t_e)) / sin_e * taper * thin)))
     return kappa, nodes

@@ -83,6 +83,8 @@ def default_text(name):
         return 'false'
     if name in ('curvature', 'curvature_shear'):
         return '(0, 0, 0)'
+    if name == 'hair_divergence':
+        return '0'
     d = FLOAT_PARAMS[name].default
     return 'none' if d is None else f'{d:g}'
 
@@ -91,7 +93,8 @@ ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent
                                                           'tangent_space',
                                                           'multiple_scattering', 'shell',
                                                           'curved', 'curvature',
-                                                          'curvature_shear')
+                                                          'curvature_shear',
+                                                          'hair_divergence')
 
 
 class FakeFurError(ValueError):

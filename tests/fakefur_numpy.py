@@ -53,13 +53,15 @@ def normal_curvature(v, k):
     return np.where(q > 1e-14, kn, 0.5 * (kxx + kyy))
 
 
-def curved_coverage(v, t, prm, kappa, k, nodes=4000):
+def curved_coverage(v, t, prm, kappa, k, nodes=4000, divergence=None):
     """x(V) over curved skin (MODEL.md, "Curved skin") for rows of unit vectors v (N, 3),
     ``kappa`` (N,) the normal curvature along each, ``k`` = (k_xx, k_xy, k_yy): built in
     2D over each section's circle, the hair a straight line from the skin (its height
     and slope tabulated along it, the table inverted by interpolation), the path a
     straight line from the skin point (its height and the normal's turn under it from
-    the circle), the midpoint rule with ``nodes`` points."""
+    the circle), the midpoint rule with ``nodes`` points. ``divergence``: the hair
+    field's divergence delta, the hairs a distance t along them counted max(1 - delta t,
+    0) times (MODEL.md, "The hair field's divergence")."""
     t = np.asarray(t, np.float64) / np.linalg.norm(t)
     length = prm['length']
     tz = max(t[2], 0.05)
@@ -113,6 +115,8 @@ def curved_coverage(v, t, prm, kappa, k, nodes=4000):
         rb, rt = prm['radius_base'], prm['radius_tip']
         taper = (rb + (rt - rb) * np.clip(at / length, 0, 1)) / (0.5 * (rb + rt))
         thin = 1.0 / (1.0 + 2 * mean * z + gauss * z * z)
+        if divergence is not None:
+            thin = thin * np.maximum(1.0 - divergence * at, 0.0)
         sigma = prm['density'] * prm['hair_area'] / length * sin_vt / se * taper * thin
         out[i] = sigma.sum() * s_exit / nodes
     return out

@@ -399,3 +399,150 @@ def test_face_neighbours_share_the_edge_opposite_each_corner(variant_llvm_ad_rgb
     # and a strip with a boundary
     strip = np.array([[0, 1, 2], [2, 1, 3]])
     assert face_neighbours(strip).tolist() == [[1, NO_FACE, NO_FACE], [NO_FACE, NO_FACE, 0]]
+
+
+# -- the hair field's divergence (docs/MODEL.md, "The hair field's divergence") -------
+
+RADIAL_CENTRE = np.array([-1.6, 0.0])  # outside the grid: no singularity on it
+RADIAL_LIFT = 0.2  # sin of the hairs' elevation: long hair lying low, as on the Dachshund
+
+
+def radial_grid(n=81, half=1.0):
+    """A flat grid over [-half, half]^2 (normal +z) whose hair field is radial from
+    RADIAL_CENTRE at elevation asin(RADIAL_LIFT): (vertices, faces, normals, hair)."""
+    xs = np.linspace(-half, half, n)
+    gx, gy = np.meshgrid(xs, xs, indexing='xy')
+    v = np.stack([gx.ravel(), gy.ravel(), np.zeros(n * n)], 1)
+    i = np.arange(n - 1)
+    a = (i[None, :] + n * i[:, None]).ravel()
+    f = np.concatenate([np.stack([a, a + 1, a + n + 1], 1), np.stack([a, a + n + 1, a + n], 1)])
+    radial = v[:, :2] - RADIAL_CENTRE
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    c = math.sqrt(1 - RADIAL_LIFT ** 2)
+    hair = np.concatenate([c * radial, np.full((n * n, 1), RADIAL_LIFT)], 1)
+    return v, f, np.tile([0.0, 0.0, 1.0], (n * n, 1)), hair
+
+
+def test_hair_divergence_of_radial_and_turning_fields():
+    """The per-vertex divergence of a radial field at elevation e is cos(e) / r (the
+    closed form in the plane), of a field turning about a point 0, and of the same
+    fields over a sphere's normals it is their tangential part's."""
+    from fakefur_mi.curvature import hair_divergence
+    v, f, n, hair = radial_grid(41)
+    r = np.linalg.norm(v[:, :2] - RADIAL_CENTRE, axis=1)
+    inner = np.all(np.abs(v[:, :2]) < 0.95, axis=1)  # a boundary vertex sees half its faces
+    div = hair_divergence(v, f, n, hair)
+    c = math.sqrt(1 - RADIAL_LIFT ** 2)
+    np.testing.assert_allclose(div[inner], c / r[inner], rtol=2e-3)
+    swirl = hair.copy()
+    swirl[:, 0], swirl[:, 1] = -hair[:, 1], hair[:, 0]  # turned by 90 degrees about z
+    # (the linear interpolation's error: 3e-5 at the grid's 0.05 spacing, against 0.5-1.7)
+    np.testing.assert_allclose(hair_divergence(v, f, n, swirl)[inner], 0.0, atol=1e-4)
+    # the hair along the normal alone (standing, T_t = 0): no divergence of its own,
+    # even where the normals spread (their spreading is the coat's thinning)
+    bent = n.copy()
+    bent[:, :2] = 0.3 * v[:, :2]
+    bent /= np.linalg.norm(bent, axis=1, keepdims=True)
+    np.testing.assert_allclose(hair_divergence(v, f, bent, bent), 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize('divergence', [0.8, -0.6, 4.0])
+def test_curved_coverage_with_divergence_matches_the_geometry(variant_llvm_ad_rgb,
+                                                             divergence):
+    """With the hair field's divergence the 6-point rule against the twin's 4000-point
+    integral, over curved and flat skin (4.0: the hairs past 1/delta along them
+    counted none)."""
+    from fakefur_mi import model as M
+    v = hemisphere(np.random.default_rng(5), 120)
+    for t in ((1, 0.2, 0.3), (1, 1, 3)):
+        tn = np.array(t, np.float64) / np.linalg.norm(t)
+        for k in ((1, 0, 1), (0, 0, 0), (2.0, 0.5, 0.3)):
+            p = params(mi, t, k)
+            p.divergence = mi.Float(divergence)
+            x = np.array(M.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), p))
+            ref = F.curved_coverage(v, tn, twin_prm(), F.normal_curvature(v, k), k,
+                                    divergence=divergence)
+            np.testing.assert_allclose(x, ref, rtol=5e-4, err_msg=f'{t} {k}')
+            plain = F.curved_coverage(v, tn, twin_prm(), F.normal_curvature(v, k), k)
+            assert np.all(np.abs(ref / plain - 1) > 0.02)  # the divergence moved it
+
+
+def strand_counts(tmp_path, hair, seed):
+    """Rays from the radial grid's skin, cosine-distributed with L.z > 0.2 (the same rays
+    for every field): the number of strands grown from ``hair`` that each meets, the
+    curved coat's x(L) with the divergence that the loader gives it and without, and
+    each ray's block of origins (16 blocks of 0.3 x 0.3)."""
+    import fakefur_mi
+    from fakefur_mi import model as M, strands as S
+    from fakefur_mi.comb import write_ply
+    v, f, n, _ = radial_grid()
+    write_ply(str(tmp_path / 'grid.ply'), v, n, hair, f)
+    coat = {'type': 'fakefur', 'density': DIV_COAT[0], 'length': DIV_COAT[1],
+            'radius_base': DIV_COAT[2], 'radius_tip': DIV_COAT[3], 'curved': True,
+            'tangent': {'type': 'mesh_attribute', 'name': 'vertex_hair'},
+            'tangent_space': 'world'}
+    scene = fakefur_mi.load_dict({'type': 'scene', 'grid': {
+        'type': 'ply', 'filename': str(tmp_path / 'grid.ply'), 'bsdf': coat}})
+    grid = scene.shapes()[0]
+    assert grid.has_attribute('vertex_hair_divergence')
+    assert 'hair_divergence.scale' in mi.traverse(grid.bsdf())  # its mesh_attribute texture
+    st = S.grow(grid, *DIV_COAT, seed=seed)
+    S.write(st, str(tmp_path / 'c.txt'), str(tmp_path / 'c.npy'))
+    hairs = mi.load_dict({'type': 'scene', 'c': {'type': 'linearcurve',
+                                                 'filename': str(tmp_path / 'c.txt')}})
+    rng = np.random.default_rng(1)
+    m = 200_000
+    xy = rng.uniform(-0.6, 0.6, (m, 2))
+    o = np.concatenate([xy, np.full((m, 1), 1.0)], 1).astype(np.float32)
+    si = scene.ray_intersect(mi.Ray3f(mi.Point3f(o.T), mi.Vector3f(0, 0, -1)))
+    l_loc = mi.warp.square_to_cosine_hemisphere(mi.Point2f(rng.random((2, m)).astype(np.float32)))
+    keep = np.array(l_loc.z) > 0.2
+    d = np.array(si.to_world(l_loc))
+    p0 = np.array(si.p)
+    count, t0, alive = np.zeros(m), np.zeros(m), keep.copy()
+    for _ in range(30):  # every strand along each ray (one hair is 8e-4 wide at most)
+        ray = mi.Ray3f(mi.Point3f((p0 + d * t0).astype(np.float32)),
+                       mi.Vector3f(d.astype(np.float32)))
+        t = np.array(hairs.ray_intersect(ray).t)
+        alive &= np.isfinite(t) & (t < 1e30)
+        count += alive
+        t0 = np.where(alive, t0 + t + 1e-3, t0)
+        if not alive.any():
+            break
+    assert not alive.any()
+    p = grid.bsdf().fur_params(si, si.is_valid())
+    x = np.array(M.fur_coverage(l_loc, p))
+    p.divergence = None
+    x_plain = np.array(M.fur_coverage(l_loc, p))
+    block = (np.floor((xy[:, 0] + 0.6) / 0.3) * 4 + np.floor((xy[:, 1] + 0.6) / 0.3)).astype(int)
+    return count[keep], x[keep], x_plain[keep], block[keep]
+
+
+DIV_COAT = (4000.0, 0.3, 4e-4, 2e-4)  # D, l, r_b, r_t: the Dachshund's hair, D A_h = 0.72
+
+
+def test_coverage_with_divergence_matches_strands(variant_llvm_ad_rgb, tmp_path):
+    """How many strands rays from the skin meet when the hair field is radial (the
+    grid's, divergence cos(e) / r = 0.4-0.8 where the rays start) as a share of how
+    many they meet under a uniform field of the same elevation, against the curved
+    coat's x(L) the same way (the mean count: no Poisson assumption; the share cancels
+    the 2-3 % that Mitsuba's linear curves of this radius show fewer than x(L) even
+    under a uniform field): within 4 standard errors (from the 16 blocks of ray
+    origins), where the coat without the divergence
+    says no change and the strands show 8-9 % fewer."""
+    _, _, _, radial = radial_grid()
+    uniform = np.tile([math.sqrt(1 - RADIAL_LIFT ** 2), 0.0, RADIAL_LIFT], (len(radial), 1))
+    c_r, x_r, plain_r, block = strand_counts(tmp_path, radial, seed=2)
+    # the same roots under both fields (one seed): their placement's noise cancels
+    c_u, x_u, plain_u, block_u = strand_counts(tmp_path, uniform, seed=2)
+    assert np.array_equal(block, block_u)
+    np.testing.assert_allclose(x_u, plain_u)  # a uniform field has no divergence
+    def share(sel):
+        return c_r[sel].sum() / c_u[sel].sum(), x_r[sel].sum() / x_u[sel].sum()
+    measured, model = share(slice(None))
+    blocks = np.array([share(block == b) for b in range(16)])
+    se = np.std(blocks[:, 0] - blocks[:, 1], ddof=1) / math.sqrt(16)
+    print(f'radial / uniform: strands {measured:.4f}, coat {model:.4f}, se {se:.4f}')
+    assert abs(measured - model) < 4 * se, (measured, model, se)
+    assert 0.05 < 1 - measured < 0.15 and abs(plain_r.sum() / x_u.sum() - 1) < 1e-3
+    assert 1 - measured > 10 * se, (measured, se)

@@ -94,6 +94,15 @@ Fake fur (:monosp:`fakefur`)
    - |vector| or |texture|
    - The rest of the shape operator, (K_yz, K_xz, K_xy). (Default: (0, 0, 0))
    - |exposed|
+ * - hair_divergence
+   - |float| or |texture|
+   - delta = div T_t, the surface divergence of the tangential part of the hair
+     direction, in 1 / scene units, with ``curvature``: the hairs over a point grew
+     from roots behind it, spread apart (delta > 0) or drawn together (delta < 0) on
+     their way, so alpha(V) counts max(1 - delta t, 0) of them at a distance t along
+     the hair (docs/MODEL.md, "The hair field's divergence"). The loaders give it, for
+     ``curved``, to coats whose tangent is a world-space mesh attribute. (Default: 0)
+   - |exposed|
  * - shadow
    - |float| or |texture|
    - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
@@ -350,6 +359,11 @@ def make_fakefur_class(mi):
             if self.m_curvature_given:
                 self.set_curvature(*(vector_param(mi, props, name, (0.0, 0.0, 0.0))
                                      for name in ('curvature', 'curvature_shear')))
+            # the hair field's divergence over curved skin (docs/MODEL.md), or None
+            self.m_divergence = None
+            self.m_divergence_given = 'hair_divergence' in props
+            if self.m_divergence_given:
+                self.set_divergence(props.get_texture('hair_divergence', 0.0))
 
             self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
             self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
@@ -366,6 +380,16 @@ def make_fakefur_class(mi):
                 if tex is not None and tex.class_name() != 'MeshAttribute':
                     check_three_channels(mi, tex, name)
             self.m_curvature = (diagonal, shear)
+
+        def set_divergence(self, tex):
+            """Give the hair field's divergence (a float texture, 1 / scene units),
+            which the coat uses over curved skin (the loaders call this for ``curved``
+            coats whose hair direction is a world-space mesh attribute)."""
+            if not self.m_use_geometry:
+                raise FakeFurError('fakefur: "hair_divergence" needs the hair length: give '
+                                   '"length", "radius_base" and "radius_tip" instead of '
+                                   '"hair_area"')
+            self.m_divergence = tex
 
         def check_shape(self, shape):
             """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
@@ -392,6 +416,9 @@ def make_fakefur_class(mi):
                                               self.m_curvature):
                     callback.put(name, tex if tex is not None else value,
                                  mi.ParamFlags.NonDifferentiable)
+            if self.m_divergence is not None:
+                callback.put('hair_divergence', self.m_divergence,
+                             mi.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=[]):
             if 'hair_count' in keys or not keys:
@@ -428,6 +455,8 @@ def make_fakefur_class(mi):
             p.tangent = self._tangent(si, active)
             if self.m_curvature is not None:
                 p.curvature = self._curvature(si, active)
+                if self.m_divergence is not None:
+                    p.divergence = self.m_divergence.eval_1(si, active)
             if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
                 p.lod = model.Share(lambda v: tx['density'].along_path(si, p, v, active),
                                     tx['density'].m_density)
