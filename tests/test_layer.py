@@ -643,16 +643,30 @@ def test_xml_layer_error_is_one_line(variant_llvm_ad_rgb, tmp_path):
     assert '\n' not in str(e.value)
 
 
-@pytest.mark.parametrize('kind', ['sphere', 'mesh'])
-def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind):
+@pytest.mark.parametrize('kind', ['sphere', 'mesh', 'mesh, vertex hair'])
+def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind, tmp_path):
     """In scalar variants too, over a sphere and over a mesh (the cow: its shell built
     from Dr.Jit's scalar arrays, the skin found under it by the ray-triangle test of
-    the face under the shell's, then a trace)."""
-    scene = fakefur_mi.load_dict(cow_scene(8) if kind == 'mesh' else
-                                 sphere_scene(coat(), res=8))
+    the face under the shell's, then a trace). With the hair direction a vertex
+    attribute (the cow combed to a PLY, curved) rays that pass the skin in the layer
+    must not read the coat's textures on the skin they missed (a mesh attribute of no
+    shape: it crashed the process)."""
+    if kind == 'mesh, vertex hair':
+        from fakefur_mi.comb import comb_mesh_file
+        comb_mesh_file('tests/data/cow.obj', str(tmp_path / 'cow.ply'))
+        d = cow_scene(8)
+        d['ball'] = {'type': 'ply', 'filename': str(tmp_path / 'cow.ply'), 'bsdf': coat(
+            tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
+            tangent_space='world', length=0.05, curved=True)}
+        scene = fakefur_mi.load_dict(d)
+        assert scene.shapes()[0].bsdf().m_divergence is not None or \
+            scene.shapes()[1].bsdf().m_divergence is not None
+    else:
+        scene = fakefur_mi.load_dict(cow_scene(8) if kind == 'mesh' else
+                                     sphere_scene(coat(), res=8))
     shell = shell_of(scene)
-    assert shell.is_mesh() == (kind == 'mesh')
-    if kind == 'mesh':
+    assert shell.is_mesh() == kind.startswith('mesh')
+    if kind.startswith('mesh'):
         assert shell.face_count() == next(s for s in scene.shapes()
                                           if s.id() == 'ball').face_count()
     img = np.array(mi.render(scene, spp=2))
