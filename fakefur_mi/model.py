@@ -850,7 +850,8 @@ SHADOW_NODES = ((0.21132486540518713, 0.5), (0.7886751345948129, 0.5))
 class LayerEnd:
     """The layer at one end of a chord: world-space tangent t and normal n, density,
     hair_area, length, radius_base, radius_tip, spread (S), kappa_t (the skin's normal
-    curvature along the hair, 0 on flat skin)."""
+    curvature along the hair, 0 on flat skin) and, where the coat has it, divergence
+    (the hair field's, :func:`hair_field_spread`)."""
 
     def __init__(self, **kw):
         self.__dict__.update(kw)
@@ -871,9 +872,11 @@ def _mix(a, b, f):
     """The layer's parameters at the fraction f between the ends a and b, interpolated:
     a LayerEnd without n and t."""
     g = 1.0 - f
-    return LayerEnd(**{name: getattr(a, name) * g + getattr(b, name) * f
-                       for name in ('density', 'hair_area', 'length', 'radius_base',
-                                    'radius_tip', 'spread', 'kappa_t')})
+    names = ('density', 'hair_area', 'length', 'radius_base', 'radius_tip', 'spread',
+             'kappa_t')
+    if getattr(a, 'divergence', None) is not None:  # the coat gives both ends or neither
+        names += ('divergence',)
+    return LayerEnd(**{name: getattr(a, name) * g + getattr(b, name) * f for name in names})
 
 
 def _hairs_at(d, n, t, t_z, z, q, top):
@@ -903,6 +906,8 @@ def _hairs_at(d, n, t, t_z, z, q, top):
     sigma = (q.density * q.hair_area / q.length * dr.norm(dr.cross(d, t_e)) / sin_e
              * layer_taper(q.radius_base, q.radius_tip, along / dr.maximum(q.length, TINY))
              * layer_spread(q.spread, z / top))
+    if getattr(q, 'divergence', None) is not None:  # the hair field's own spreading
+        sigma = sigma * hair_field_spread(q.divergence, along)
     return sigma, t_e, towards(t_z)
 
 

@@ -543,6 +543,29 @@ def check_layer_lost():
             assert float(np.ravel(got)[0]) == pytest.approx(want, abs=0.005), (t, x_all, z)
 
 
+def test_chord_counts_the_hair_fields_divergence(variant_llvm_ad_rgb):
+    """A chord along the top of a flat layer meets the hairs at their tips, l along them:
+    with the hair field's divergence delta its optical depth is max(1 - delta l, 0) of
+    the one without (docs/MODEL.md, "The hair field's divergence"); the hair it meets
+    carries delta on to its shadow."""
+    t = mi.Vector3f(0.8, 0.3, 0.3)
+    t = t / dr.norm(t)
+
+    def end(x, delta):
+        return model.LayerEnd(t=t, n=mi.Vector3f(0, 0, 1), density=mi.Float(3000.0),
+                              hair_area=mi.Float(0.3 * 6e-4), length=mi.Float(0.3),
+                              radius_base=mi.Float(4e-4), radius_tip=mi.Float(2e-4),
+                              spread=mi.Float(1.0), kappa_t=mi.Float(0.0),
+                              divergence=None if delta is None else mi.Float(delta))
+    d = mi.Vector3f(0.6, -0.8, 0.0)
+    tau0, _ = model.layer_chord(d, end(0, None), end(1, None), mi.Float(0.5))
+    for delta in (0.5, -0.4, 5.0):
+        tau, hairs = model.layer_chord(d, end(0, delta), end(1, delta), mi.Float(0.5))
+        want = max(1.0 - delta * 0.3, 0.0)
+        assert float(tau[0]) == pytest.approx(want * float(tau0[0]), rel=1e-5, abs=1e-9), delta
+        assert all(float(h.divergence[0]) == pytest.approx(delta) for _, h in hairs)
+
+
 def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
     """Crossing the layer from top to skin, sigma h / w.z is Goldman's x(w)."""
     rng = np.random.default_rng(2)

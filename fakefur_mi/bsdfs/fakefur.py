@@ -478,13 +478,15 @@ def make_fakefur_class(mi):
         def layer_params(self, si, active):
             """What the fur layer needs at si: density, the geometry trio and hair_area,
             tangent (the coat has the trio: the layer is refused without it), and the
-            skin's curvature where the coat has it."""
+            skin's curvature and the hair field's divergence where the coat has them."""
             p = model.FurParams()
             p.density = self.m_textures['density'].eval_1(si, active)
             self._geometry(p, si, active)
             p.tangent = self._tangent(si, active)
             if self.m_curvature is not None:
                 p.curvature = self._curvature(si, active)
+                if self.m_divergence is not None:
+                    p.divergence = self.m_divergence.eval_1(si, active)
             return p
 
         def _geometry(self, p, si, active):

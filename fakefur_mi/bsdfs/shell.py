@@ -299,7 +299,8 @@ def make_shell_class(mi):
                 t=si.to_world(p.tangent), n=si.sh_frame.n, density=p.density,
                 hair_area=p.hair_area, length=p.length, radius_base=p.radius_base,
                 radius_tip=p.radius_tip,
-                spread=self.m_spread.eval_1(si, active), kappa_t=model.hair_curvature(p))
+                spread=self.m_spread.eval_1(si, active), kappa_t=model.hair_curvature(p),
+                divergence=getattr(p, 'divergence', None))
 
         def follow(self, si):
             """The ray that arrives at si, followed on past the shell: from si along its
