@@ -29,7 +29,8 @@ def alpha(v, t, prm):
         q = np.maximum(v[..., 0] ** 2 + v[..., 1] ** 2, 1e-300)
         kappa = np.where(q > 1e-14, (kxx * v[..., 0] ** 2 + 2 * kxy * v[..., 0] * v[..., 1]
                                      + kyy * v[..., 1] ** 2) / q, 0.5 * (kxx + kyy))
-        x = curved_coverage(np.atleast_2d(v), t, prm, kappa, (kxx, kxy, kyy), nodes=400)
+        x = curved_coverage(np.atleast_2d(v), t, prm, kappa, (kxx, kxy, kyy), nodes=400,
+                            divergence=prm.get('divergence'))
         return _opacity(x, prm['hair_count'])
     cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
     sin_vt = np.sqrt(1.0 - cos_vt ** 2)

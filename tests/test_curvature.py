@@ -97,9 +97,10 @@ def bsdf_eval(bsdf, e, l, n=(0.0, 0.0, 1.0)):
 
 @pytest.mark.parametrize('multiple', [False, True])
 def test_eval_over_curved_skin_matches_numpy(variant_llvm_ad_rgb, multiple):
-    """The coat with a world-space shape operator against the float64 twin, its
-    alpha(E) and alpha(L) built over the sections' circles: the operator reaches the
-    shading frame of a tilted normal as K's quadratic form on the frame's axes."""
+    """The coat with a world-space shape operator (and a hair field's divergence)
+    against the float64 twin, its alpha(E) and alpha(L) built over the sections'
+    circles: the operator reaches the shading frame of a tilted normal as K's quadratic
+    form on the frame's axes."""
     rng = np.random.default_rng(5)
     kw = np.array([[1.2, 0.3, -0.2], [0.3, 0.4, 0.5], [-0.2, 0.5, 0.9]])
     n = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
@@ -107,14 +108,14 @@ def test_eval_over_curved_skin_matches_numpy(variant_llvm_ad_rgb, multiple):
              density=30000.0, tangent=[1, 0.4, 0.5], hair_count=0,
              multiple_scattering=multiple,
              curvature=[kw[0, 0], kw[1, 1], kw[2, 2]],
-             curvature_shear=[kw[1, 2], kw[0, 2], kw[0, 1]])
+             curvature_shear=[kw[1, 2], kw[0, 2], kw[0, 1]], hair_divergence=0.7)
     bsdf = mi.load_dict(d)
     frame = mi.Frame3f(mi.Vector3f(*[float(c) for c in n]))
     s, t = (np.array(a, np.float64).ravel() for a in (frame.s, frame.t))
     prm = dict(F.DEFAULTS, density=30000.0, length=0.25, radius_base=1e-4, radius_tip=5e-5,
                hair_area=0.25 * 1.5e-4, tangent=(1, 0.4, 0.5), hair_count=0,
                multiple_scattering=multiple,
-               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t))
+               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t), divergence=0.7)
     e, l = hemisphere(rng, 300), hemisphere(rng, 300)
     ref = F.eval_fakefur(e, l, prm)
     np.testing.assert_allclose(bsdf_eval(bsdf, e, l, n), ref, rtol=1e-3, atol=1e-6)
@@ -254,6 +255,11 @@ def test_loaders_give_each_coat_its_skin_curvature(variant_llvm_ad_rgb, tmp_path
      '"curvature" must be a 3-vector'),
     ({'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur', 'curvature': [1, 1, 1]}}},
      '"curvature" needs the layer\'s height'),
+    ({'ball': {'type': 'sphere', 'bsdf': curved_coat(curved=False, hair_divergence=0.5)}},
+     '"hair_divergence" counts the hairs over curved skin'),
+    ({'ball': {'type': 'sphere', 'bsdf': {'type': 'fakefur', 'curved': True,
+                                          'hair_divergence': 0.5}}},
+     '"hair_divergence" needs the hair length'),
 ])
 def test_curvature_bad_input(variant_llvm_ad_rgb, scene, message):
     import fakefur_mi
@@ -267,18 +273,19 @@ def test_every_variant_evaluates_it(variants_all_rgb):
     """scalar_rgb and the JIT variants give the twin's value, and traverse hands Mitsuba
     its own types (the scalar variants take nothing else)."""
     d = curved_coat(curved=False, curvature=[1.0, 0.5, 2.0], curvature_shear=[0.1, 0.2, 0.3],
-                    hair_count=0)
+                    hair_count=0, hair_divergence=0.7)
     kw = np.array([[1.0, 0.3, 0.2], [0.3, 0.5, 0.1], [0.2, 0.1, 2.0]])  # the same K
     bsdf = mi.load_dict(d)
     params = mi.traverse(bsdf)
     assert isinstance(params['curvature'], mi.Vector3f)
     assert isinstance(params['curvature_shear'], mi.Vector3f)
+    assert isinstance(params['hair_divergence.value'], mi.Float)
     frame = mi.Frame3f(mi.Vector3f(0.0, 0.0, 1.0))
     s, t = (np.array([float(c[0]) if hasattr(c, '__len__') else float(c) for c in a])
             for a in (frame.s, frame.t))
     prm = dict(F.DEFAULTS, density=1000.0, length=0.1, radius_base=1e-4, radius_tip=5e-5,
                hair_area=0.1 * 1.5e-4, hair_count=0,
-               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t))
+               curvature_local=(s @ kw @ s, s @ kw @ t, t @ kw @ t), divergence=0.7)
     e = np.array([[0.6, 0.1, 0.2], [0.1, -0.3, 0.9]])
     l = np.array([[-0.3, 0.5, 0.4], [0.7, 0.2, 0.1]])
     e /= np.linalg.norm(e, axis=1, keepdims=True)

@@ -363,6 +363,9 @@ def make_fakefur_class(mi):
             self.m_divergence = None
             self.m_divergence_given = 'hair_divergence' in props
             if self.m_divergence_given:
+                if not (self.m_curved or self.m_curvature_given):
+                    raise FakeFurError('fakefur: "hair_divergence" counts the hairs over '
+                                       'curved skin: give "curved" true or "curvature" too')
                 self.set_divergence(props.get_texture('hair_divergence', 0.0))
 
             self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
