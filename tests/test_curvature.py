@@ -533,7 +533,7 @@ def test_coverage_with_divergence_matches_strands(variant_llvm_ad_rgb, tmp_path)
     grid's, divergence cos(e) / r = 0.4-0.8 where the rays start) as a share of how
     many they meet under a uniform field of the same elevation, against the curved
     coat's x(L) the same way (the mean count: no Poisson assumption; the share cancels
-    the 2-3 % that Mitsuba's linear curves of this radius show fewer than x(L) even
+    the 3-4 % that Mitsuba's linear curves of this radius show fewer than x(L) even
     under a uniform field): within 4 standard errors (from the 16 blocks of ray
     origins), where the coat without the divergence
     says no change and the strands show 8-9 % fewer."""
