@@ -26,6 +26,7 @@ import os
 import numpy as np
 
 from common import RESULTS, machine, scratch
+from fakefur_mi.strands import crossings
 
 LIFT = 0.2
 LENGTH = 0.3
@@ -64,16 +65,7 @@ def coverage(mi, path, rb, rt, density, seed=0):
         mi.Point2f(rng.random((2, RAYS)).astype(np.float32)))).T.astype(np.float64)
     keep = d[:, 2] > 0.2
     o, d = o[keep], d[keep]
-    count, t0, alive = np.zeros(len(d)), np.zeros(len(d)), np.ones(len(d), bool)
-    for _ in range(60):
-        ray = mi.Ray3f(mi.Point3f((o + d * t0[:, None]).T.astype(np.float32)),
-                       mi.Vector3f(d.T.astype(np.float32)))
-        t = np.array(scene.ray_intersect(ray).t)
-        alive &= np.isfinite(t) & (t < 1e30)
-        count += alive
-        t0 = np.where(alive, t0 + t + 1e-3, t0)
-        if not alive.any():
-            break
+    count = crossings(scene, o, d)
     tangent = np.array([math.sqrt(1 - LIFT ** 2), 0.0, LIFT])
     x = density * LENGTH * (rb + rt) * np.linalg.norm(np.cross(d, tangent), axis=1) / d[:, 2]
     return count.mean() / x.mean(), (count == 0).mean() / np.exp(-x).mean()

@@ -185,3 +185,27 @@ def measured_coverage(scene, view, half, rays, cells=8, seed=0):
     counts = np.bincount(cell.astype(int), minlength=cells * cells)
     per = np.bincount(cell.astype(int), weights=hit, minlength=cells * cells) / counts
     return float(hit.mean()), float(per.std(ddof=1) / math.sqrt(cells * cells))
+
+
+def crossings(scene, origins, directions, step=1e-3, most=60):
+    """How many strands of ``scene`` each ray meets: rays from ``origins`` along unit
+    ``directions`` ((N, 3) arrays), each traced again ``step`` past every hit (more
+    than a hair's width, so that no hair counts twice, and far less than the gap between
+    the hairs along a ray). The mean is the coat's x(V), with no Poisson assumption
+    (docs/MODEL.md); (N,) counts. Raises ValueError if a ray meets more than ``most``."""
+    import mitsuba as mi
+    o = np.asarray(origins, np.float64)
+    d = np.asarray(directions, np.float64)
+    count = np.zeros(len(o), np.int64)
+    t0 = np.zeros(len(o))
+    alive = np.ones(len(o), bool)
+    for _ in range(most + 1):  # the last trace finds no more, or a ray met too many
+        ray = mi.Ray3f(mi.Point3f((o + d * t0[:, None]).T.astype(np.float32)),
+                       mi.Vector3f(d.T.astype(np.float32)))
+        t = np.array(scene.ray_intersect(ray).t)
+        alive &= np.isfinite(t) & (t < 1e30)
+        count += alive
+        t0 = np.where(alive, t0 + t + step, t0)
+        if not alive.any():
+            return count
+    raise ValueError(f'strands.crossings: a ray met more than {most} strands')

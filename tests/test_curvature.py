@@ -504,25 +504,14 @@ def strand_counts(tmp_path, hair, seed):
     si = scene.ray_intersect(mi.Ray3f(mi.Point3f(o.T), mi.Vector3f(0, 0, -1)))
     l_loc = mi.warp.square_to_cosine_hemisphere(mi.Point2f(rng.random((2, m)).astype(np.float32)))
     keep = np.array(l_loc.z) > 0.2
-    d = np.array(si.to_world(l_loc))
-    p0 = np.array(si.p)
-    count, t0, alive = np.zeros(m), np.zeros(m), keep.copy()
-    for _ in range(30):  # every strand along each ray (one hair is 8e-4 wide at most)
-        ray = mi.Ray3f(mi.Point3f((p0 + d * t0).astype(np.float32)),
-                       mi.Vector3f(d.astype(np.float32)))
-        t = np.array(hairs.ray_intersect(ray).t)
-        alive &= np.isfinite(t) & (t < 1e30)
-        count += alive
-        t0 = np.where(alive, t0 + t + 1e-3, t0)
-        if not alive.any():
-            break
-    assert not alive.any()
+    # every strand along each ray (one hair is 8e-4 wide at most)
+    count = S.crossings(hairs, np.array(si.p).T[keep], np.array(si.to_world(l_loc)).T[keep])
     p = grid.bsdf().fur_params(si, si.is_valid())
     x = np.array(M.fur_coverage(l_loc, p))
     p.divergence = None
     x_plain = np.array(M.fur_coverage(l_loc, p))
     block = (np.floor((xy[:, 0] + 0.6) / 0.3) * 4 + np.floor((xy[:, 1] + 0.6) / 0.3)).astype(int)
-    return count[keep], x[keep], x_plain[keep], block[keep]
+    return count, x[keep], x_plain[keep], block[keep]
 
 
 DIV_COAT = (4000.0, 0.3, 4e-4, 2e-4)  # D, l, r_b, r_t: the Dachshund's hair, D A_h = 0.72

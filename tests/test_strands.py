@@ -307,3 +307,20 @@ def test_hair_sigma_a_inverts_colour(strands):
     """Chiang et al.'s fit: darker hair, more absorption; white hair, none."""
     s = strands.hair_sigma_a([1.0, 0.5, 0.1])
     assert s[0] < 1e-6 and s[1] < s[2]
+
+
+def test_crossings_counts_every_strand_along_a_ray(variant_llvm_ad_rgb, tmp_path):
+    """Three strands across the x axis at x = 0.2, 0.5, 0.8: a ray along it meets all
+    three (one hair counted once although the ray enters and leaves it), a ray beside
+    them none, a ray from between the first two the last two; past ``most`` it says so."""
+    from fakefur_mi import strands as S
+    path = tmp_path / 'c.txt'
+    path.write_text(''.join(f'{x} -1 0 1e-3\n{x} 1 0 1e-3\n\n' for x in (0.2, 0.5, 0.8)))
+    scene = mi.load_dict({'type': 'scene', 'c': {'type': 'linearcurve',
+                                                 'filename': str(path)}})
+    o = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.35, 0.0, 0.0]])
+    d = np.tile([1.0, 0.0, 0.0], (3, 1))
+    np.testing.assert_array_equal(S.crossings(scene, o, d), [3, 0, 2])
+    np.testing.assert_array_equal(S.crossings(scene, o, d, most=3), [3, 0, 2])
+    with pytest.raises(ValueError, match='more than 2 strands'):
+        S.crossings(scene, o, d, most=2)
