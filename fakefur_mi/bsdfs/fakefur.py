@@ -286,6 +286,14 @@ def vector_param(mi, props, name, default):
     return dr.opaque(mi.Vector3f, comps), None
 
 
+def inactive(active):
+    """True where a scalar variant's lane is masked off (a Python bool), as Mitsuba's
+    C++ BSDFs return at once for ``dr::none_or<false>(active)``: the interaction may
+    then be invalid (the fur layer's skin where its chord missed it), and its textures
+    must not be read (a mesh attribute of no shape). JIT masks never are."""
+    return isinstance(active, bool) and not active
+
+
 def make_fakefur_class(mi):
     """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
 
@@ -550,7 +558,7 @@ def make_fakefur_class(mi):
         def eval(self, ctx, si, wo, active=True):
             wo = mi.Vector3f(wo)  # plain lists too, as Mitsuba's C++ BSDFs accept
             enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]):
+            if not (enabled[0] or enabled[1]) or inactive(active):
                 return dr.zeros(mi.UnpolarizedSpectrum)
             p = self.fur_params(si, active)
             return self._value(ctx, si, p, wo, enabled, active)
@@ -558,7 +566,7 @@ def make_fakefur_class(mi):
         def pdf(self, ctx, si, wo, active=True):
             wo = mi.Vector3f(wo)
             enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]):
+            if not (enabled[0] or enabled[1]) or inactive(active):
                 return mi.Float(0.0)
             p = self.fur_params(si, active)
             return self._pdf(si, p, wo, enabled, active)
@@ -566,7 +574,7 @@ def make_fakefur_class(mi):
         def eval_pdf(self, ctx, si, wo, active=True):
             wo = mi.Vector3f(wo)
             enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]):
+            if not (enabled[0] or enabled[1]) or inactive(active):
                 return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
             p = self.fur_params(si, active)
             return (self._value(ctx, si, p, wo, enabled, active),
@@ -576,7 +584,7 @@ def make_fakefur_class(mi):
             sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
             bs = dr.zeros(mi.BSDFSample3f)
             enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]):
+            if not (enabled[0] or enabled[1]) or inactive(active):
                 return bs, dr.zeros(mi.UnpolarizedSpectrum)
             p = self.fur_params(si, active)
             p_spec = self._spec_prob(si, p, enabled)

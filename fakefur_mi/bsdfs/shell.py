@@ -91,15 +91,6 @@ def _not(mask):
     return (not mask) if isinstance(mask, bool) else ~mask
 
 
-def _on_skin(on_skin, fn, otherwise):
-    """fn() where the chord reaches the skin. In scalar variants the mask is a Python
-    bool and a miss calls nothing: the coat's textures would read the shape of an
-    invalid interaction there (a mesh attribute: its null shape)."""
-    if isinstance(on_skin, bool):
-        return fn() if on_skin else otherwise
-    return fn()
-
-
 def _width(si):
     """The number of lanes of si (1 in scalar variants, where dr.width would refuse)."""
     return 1 if isinstance(si.t, float) else dr.width(si.t)
@@ -396,12 +387,13 @@ def make_shell_class(mi):
         def _eval(self, ctx, si, wo, chord, active):
             enabled = self._enabled(ctx)
             skin, on_skin, _, _ = chord
-            otherwise = (dr.zeros(mi.Float, _width(si)),
-                         dr.zeros(mi.UnpolarizedSpectrum, _width(si)))
-            value = _on_skin(on_skin, lambda: self.m_coat.eval(
-                self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo), on_skin), otherwise[1])
+            value = self.m_coat.eval(self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo),
+                                     on_skin)
             value = dr.select(on_skin, value, 0.0)
             hair_on = enabled[1] or enabled[2]
+
+            otherwise = (dr.zeros(mi.Float, _width(si)),
+                         dr.zeros(mi.UnpolarizedSpectrum, _width(si)))
 
             def outline(p, alpha):
                 hair = otherwise[1]
@@ -424,9 +416,8 @@ def make_shell_class(mi):
         def _pdf(self, ctx, si, wo, chord, active):
             enabled = self._enabled(ctx)
             skin, on_skin, _, _ = chord
-            pdf = dr.select(on_skin, _on_skin(on_skin, lambda: self.m_coat.pdf(
-                self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo), on_skin),
-                dr.zeros(mi.Float, _width(si))), 0.0)
+            pdf = dr.select(on_skin, self.m_coat.pdf(self._coat_ctx(ctx), skin,
+                                                     self._to_skin(si, skin, wo), on_skin), 0.0)
             if enabled[1] or enabled[2]:
                 zero = dr.zeros(mi.Float, _width(si))
                 uniform = zero + 0.25 * model.INV_PI
@@ -513,18 +504,13 @@ def make_shell_class(mi):
             bs.sampled_type = dr.select(hair, kind, bs.sampled_type)
             weight = dr.select(hair, hair_weight, weight)
             # the skin, where the ray reaches it: the coat there, as if it were here
-            def skin_sample():
-                cs, cw = self.m_coat.sample(self._coat_ctx(ctx), skin, sample1, sample2,
-                                            on_skin)
-                return (dr.select(on_skin, si.to_local(skin.to_world(cs.wo)), bs.wo),
-                        dr.select(on_skin, cs.pdf, bs.pdf),
-                        dr.select(on_skin, cs.sampled_component + 3, bs.sampled_component),
-                        dr.select(on_skin, cs.sampled_type, bs.sampled_type),
-                        dr.select(on_skin, cw, weight))
-
-            bs.wo, bs.pdf, bs.sampled_component, bs.sampled_type, weight = _on_skin(
-                on_skin, skin_sample,
-                (bs.wo, bs.pdf, bs.sampled_component, bs.sampled_type, weight))
+            cs, cw = self.m_coat.sample(self._coat_ctx(ctx), skin, sample1, sample2, on_skin)
+            bs.wo = dr.select(on_skin, si.to_local(skin.to_world(cs.wo)), bs.wo)
+            bs.pdf = dr.select(on_skin, cs.pdf, bs.pdf)
+            bs.sampled_component = dr.select(on_skin, cs.sampled_component + 3,
+                                             bs.sampled_component)
+            bs.sampled_type = dr.select(on_skin, cs.sampled_type, bs.sampled_type)
+            weight = dr.select(on_skin, cw, weight)
             ok = active & (bs.pdf > 0.0)
             return bs, dr.select(ok, weight, 0.0)
 
