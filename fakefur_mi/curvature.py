@@ -63,6 +63,18 @@ def face_neighbours(f):
     return out.reshape(nf, 3)
 
 
+def vertex_mean(face_values, f, area, vertex_count):
+    """Per-vertex means of per-face values (F, ...) over the faces around each vertex,
+    weighted by the faces' areas (F,)."""
+    w = area.reshape((-1,) + (1,) * (np.ndim(face_values) - 1))
+    out = np.zeros((vertex_count,) + np.shape(face_values)[1:])
+    weight = np.zeros(vertex_count)
+    for k in range(3):
+        np.add.at(out, f[:, k], face_values * w)
+        np.add.at(weight, f[:, k], area)
+    return out / np.maximum(weight, 1e-30).reshape((-1,) + (1,) * (out.ndim - 1))
+
+
 def shape_operator(v, f, n):
     """Per-vertex world-space shape operators (V, 3, 3) of a triangle mesh with vertex
     normals ``n``: on each face the 2x2 operator that maps its edges to the changes of
@@ -96,13 +108,8 @@ def shape_operator(v, f, n):
     ww = np.einsum('fi,fj->fij', w, w)
     uw = np.einsum('fi,fj->fij', u, w)
     kf = (kuu[:, None, None] * uu + kuw[:, None, None] * (uw + uw.transpose(0, 2, 1))
-          + kww[:, None, None] * ww) * area[:, None, None]
-    kv = np.zeros((len(v), 3, 3))
-    weight = np.zeros(len(v))
-    for k in range(3):
-        np.add.at(kv, f[:, k], kf)
-        np.add.at(weight, f[:, k], area)
-    kv /= np.maximum(weight, 1e-30)[:, None, None]
+          + kww[:, None, None] * ww)
+    kv = vertex_mean(kf, f, area, len(v))
     proj = np.eye(3)[None] - np.einsum('vi,vj->vij', n, n)
     return proj @ kv @ proj
 
@@ -131,13 +138,7 @@ def hair_divergence(v, f, n, t):
         edge = v[f[:, (k + 2) % 3]] - v[f[:, (k + 1) % 3]]
         grad = np.cross(unit, edge) / np.maximum(area2, 1e-30)[:, None]
         div += np.sum(grad * tt[f[:, k]], 1)
-    area = 0.5 * area2
-    out = np.zeros(len(v))
-    weight = np.zeros(len(v))
-    for k in range(3):
-        np.add.at(out, f[:, k], div * area)
-        np.add.at(weight, f[:, k], area)
-    return out / np.maximum(weight, 1e-30)
+    return vertex_mean(div, f, 0.5 * area2, len(v))
 
 
 def packed(k):
@@ -161,10 +162,10 @@ def constant_curvature(mi, shape):
     return packed(k)
 
 
-def mesh_curvature(mi, shape):
-    """Add the two curvature attributes to a mesh; the coat's (diagonal, shear) pair of
-    (None, mesh_attribute texture) that read them."""
-    diag, shear = packed(shape_operator(*mesh_arrays(mi, shape)))
+def mesh_curvature(mi, shape, arrays):
+    """Add the two curvature attributes to a mesh (``arrays``: its mesh_arrays); the
+    coat's (diagonal, shear) pair of (None, mesh_attribute texture) that read them."""
+    diag, shear = packed(shape_operator(*arrays))
     for name, data in ((DIAGONAL, diag), (SHEAR, shear)):
         if not shape.has_attribute(name):
             shape.add_attribute(name, 3, data.astype(np.float32).ravel())
@@ -172,11 +173,12 @@ def mesh_curvature(mi, shape):
                  for name in (DIAGONAL, SHEAR))
 
 
-def mesh_divergence(mi, shape, attribute):
+def mesh_divergence(mi, shape, attribute, arrays):
     """Add the hair field's divergence (mesh attribute ``attribute``, world space) to a
-    mesh as an attribute; the mesh_attribute texture that reads it."""
+    mesh as an attribute (``arrays``: its mesh_arrays); the mesh_attribute texture that
+    reads it."""
     if not shape.has_attribute(DIVERGENCE):
-        v, f, n = mesh_arrays(mi, shape)
+        v, f, n = arrays
         t = np.array(shape.attribute_buffer(attribute), np.float64).reshape(-1, 3)
         shape.add_attribute(DIVERGENCE, 1,
                             hair_divergence(v, f, n, t).astype(np.float32).ravel())
@@ -208,6 +210,8 @@ def with_curvature(scene):
         # a mesh with its vertices in reach (Mitsuba's rectangle is a mesh without: flat)
         mesh = shape.is_mesh() and 'vertex_positions' in mi.traverse(shape).keys()
         const = None if mesh else np.concatenate(constant_curvature(mi, shape))
+        arrays = mesh_arrays(mi, shape) if mesh else None
+        field = None if coat.m_divergence_given else field_attribute(coat)
         if id(coat) in seen:  # the coat held in seen: its id stays its own
             _, other, other_mesh, other_const = seen[id(coat)]
             same = (mesh and other_mesh) or (not mesh and not other_mesh and np.allclose(
@@ -217,16 +221,16 @@ def with_curvature(scene):
                     f'fakefur: the curved coat "{coat.id()}" is on shapes "{other}" and '
                     f'"{shape.id()}" of different curvature (Mitsuba merges identical '
                     'coats): give them coats that differ, or load with optimize=False')
-            if mesh:
-                mesh_curvature(mi, shape)  # the same textures read this mesh's own
-                if field_attribute(coat) and not coat.m_divergence_given:
-                    mesh_divergence(mi, shape, field_attribute(coat))
+            if mesh:  # the same textures read this mesh's own
+                mesh_curvature(mi, shape, arrays)
+                if field:
+                    mesh_divergence(mi, shape, field, arrays)
             continue
         seen[id(coat)] = (coat, shape.id(), mesh, const)
         if mesh:
-            coat.set_curvature(*mesh_curvature(mi, shape))
-            if field_attribute(coat) and not coat.m_divergence_given:
-                coat.set_divergence(mesh_divergence(mi, shape, field_attribute(coat)))
+            coat.set_curvature(*mesh_curvature(mi, shape, arrays))
+            if field:
+                coat.set_divergence(mesh_divergence(mi, shape, field, arrays))
         else:
             coat.set_curvature(*((dr.opaque(mi.Vector3f, [float(c) for c in x]), None)
                                  for x in (const[:3], const[3:])))

@@ -464,10 +464,7 @@ def make_fakefur_class(mi):
             p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
             p.multiple_scattering = self.m_multiple_scattering
             p.tangent = self._tangent(si, active)
-            if self.m_curvature is not None:
-                p.curvature = self._curvature(si, active)
-                if self.m_divergence is not None:
-                    p.divergence = self.m_divergence.eval_1(si, active)
+            self._skin_shape(p, si, active)
             if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
                 p.lod = model.Share(lambda v: tx['density'].along_path(si, p, v, active),
                                     tx['density'].m_density)
@@ -494,11 +491,16 @@ def make_fakefur_class(mi):
             p.density = self.m_textures['density'].eval_1(si, active)
             self._geometry(p, si, active)
             p.tangent = self._tangent(si, active)
+            self._skin_shape(p, si, active)
+            return p
+
+        def _skin_shape(self, p, si, active):
+            """p.curvature (the skin's) and p.divergence (the hair field's) at si, where
+            the coat has them (curved skin)."""
             if self.m_curvature is not None:
                 p.curvature = self._curvature(si, active)
                 if self.m_divergence is not None:
                     p.divergence = self.m_divergence.eval_1(si, active)
-            return p
 
         def _geometry(self, p, si, active):
             """p.length, p.radius_base, p.radius_tip at si and A_h = l (r_b + r_t)."""
