@@ -49,13 +49,6 @@ def grid_mesh(mi, path, n=41):
     return mi.load_dict({'type': 'ply', 'filename': path})
 
 
-def write_curves(path, roots, tips, rb, rt):
-    data = np.empty((len(roots), 8))
-    data[:, :3], data[:, 3], data[:, 4:7], data[:, 7] = roots, rb, tips, rt
-    with open(path, 'w') as fh:
-        np.savetxt(fh, data, fmt='%.8g %.8g %.8g %.8g\n%.8g %.8g %.8g %.8g\n', newline='\n')
-
-
 def coverage(mi, path, rb, rt, density, seed=0):
     """(mean count / x, fraction meeting none / exp(-x)) over the rays."""
     scene = mi.load_dict({'type': 'scene', 'c': {'type': 'linearcurve', 'filename': path}})
@@ -89,8 +82,9 @@ def report(mi, workdir):
         grown = os.path.join(workdir, 'grown.txt')
         S.write(st, grown, os.path.join(workdir, 'grown.npy'))
         parallel = os.path.join(workdir, 'parallel.txt')
-        roots = st.roots.astype(np.float64)
-        write_curves(parallel, roots, roots + LENGTH * tangent, rb, rt)
+        roots = st.roots.astype(np.float64)  # tips in float64: every direction the same
+        S.write(S.Strands(roots, np.tile(tangent, (len(roots), 1)), LENGTH, rb, rt),
+                parallel, os.path.join(workdir, 'parallel.npy'))
         g, p = coverage(mi, grown, rb, rt, density), coverage(mi, parallel, rb, rt, density)
         lines.append(f'| {rb:g} / {rt:g} | {len(st):,} | {g[0]:.3f} | {g[1]:.3f} | '
                      f'{p[0]:.3f} | {p[1]:.3f} |')
