@@ -432,8 +432,8 @@ def radial_grid(n=81, half=1.0):
 
 def test_hair_divergence_of_radial_and_turning_fields():
     """The per-vertex divergence of a radial field at elevation e is cos(e) / r (the
-    closed form in the plane), of a field turning about a point 0, and of the same
-    fields over a sphere's normals it is their tangential part's."""
+    closed form in the plane), of a field turning about a point 0, and of hair standing
+    along spreading normals 0 (only the tangential part counts)."""
     from fakefur_mi.curvature import hair_divergence
     v, f, n, hair = radial_grid(41)
     r = np.linalg.norm(v[:, :2] - RADIAL_CENTRE, axis=1)
@@ -524,8 +524,8 @@ def test_coverage_with_divergence_matches_strands(variant_llvm_ad_rgb, tmp_path)
     coat's x(L) the same way (the mean count: no Poisson assumption; the share cancels
     the 3-4 % that Mitsuba's linear curves of this radius show fewer than x(L) even
     under a uniform field): within 4 standard errors (from the 16 blocks of ray
-    origins), where the coat without the divergence
-    says no change and the strands show 8-9 % fewer."""
+    origins), where the coat without the divergence says no change and the strands
+    show 8-9 % fewer."""
     _, _, _, radial = radial_grid()
     uniform = np.tile([math.sqrt(1 - RADIAL_LIFT ** 2), 0.0, RADIAL_LIFT], (len(radial), 1))
     c_r, x_r, plain_r, block = strand_counts(tmp_path, radial, seed=2)

@@ -551,16 +551,16 @@ def test_chord_counts_the_hair_fields_divergence(variant_llvm_ad_rgb):
     t = mi.Vector3f(0.8, 0.3, 0.3)
     t = t / dr.norm(t)
 
-    def end(x, delta):
+    def end(delta):  # both ends alike: the chord runs along the flat layer's top
         return model.LayerEnd(t=t, n=mi.Vector3f(0, 0, 1), density=mi.Float(3000.0),
                               hair_area=mi.Float(0.3 * 6e-4), length=mi.Float(0.3),
                               radius_base=mi.Float(4e-4), radius_tip=mi.Float(2e-4),
                               spread=mi.Float(1.0), kappa_t=mi.Float(0.0),
                               divergence=None if delta is None else mi.Float(delta))
     d = mi.Vector3f(0.6, -0.8, 0.0)
-    tau0, _ = model.layer_chord(d, end(0, None), end(1, None), mi.Float(0.5))
+    tau0, _ = model.layer_chord(d, end(None), end(None), mi.Float(0.5))
     for delta in (0.5, -0.4, 5.0):
-        tau, hairs = model.layer_chord(d, end(0, delta), end(1, delta), mi.Float(0.5))
+        tau, hairs = model.layer_chord(d, end(delta), end(delta), mi.Float(0.5))
         want = max(1.0 - delta * 0.3, 0.0)
         assert float(tau[0]) == pytest.approx(want * float(tau0[0]), rel=1e-5, abs=1e-9), delta
         assert all(float(h.divergence[0]) == pytest.approx(delta) for _, h in hairs)
@@ -682,8 +682,8 @@ def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind, tmp_path):
             tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
             tangent_space='world', length=0.05, curved=True)}
         scene = fakefur_mi.load_dict(d)
-        assert scene.shapes()[0].bsdf().m_divergence is not None or \
-            scene.shapes()[1].bsdf().m_divergence is not None
+        skin = next(s for s in scene.shapes() if s.id() == 'ball')
+        assert skin.bsdf().m_divergence is not None
     else:
         scene = fakefur_mi.load_dict(cow_scene(8) if kind == 'mesh' else
                                      sphere_scene(coat(), res=8))
