@@ -54,19 +54,15 @@ def bare_shell(cls):
     cls._chord = chord
 
 
-def child(config, setup, counts):
-    """At each sample count, render once to compile, then time 3 renders; print the
-    median seconds per count as JSON."""
-    import time
-    import drjit as dr
-    mi = set_up('llvm_ad_rgb')
-    import fakefur_mi
+def dachshund_dict(mi, setup, volpath, shell):
+    """The Dachshund of ``setup`` (one of SETUPS) as a dict scene: with ``volpath``
+    its integrator switched to volpath, with ``shell`` the coat given the layer."""
     from fakefur_mi.scenes import dachshund
     from speed_vs_error import dachshund_case, single
     d = dachshund.make_scene('fig4') if setup == SETUPS[0] else \
         single(dachshund_case(mi))['scene']
     key = 'dog'
-    if 'volpath' in config:
+    if volpath:
         d['integrator'] = dict(d['integrator'], type='volpath')
     d[key] = dict(d[key])
     fur = d[key]['bsdf'] = dict(d[key]['bsdf'])
@@ -74,8 +70,20 @@ def child(config, setup, counts):
         fur.update(length=0.3, radius_base=fur['hair_area'] / 0.3 * 2 / 3,
                    radius_tip=fur['hair_area'] / 0.3 / 3)
         fur.pop('hair_area')
-    if 'layer' in config or 'shell' in config:
+    if shell:
         fur['shell'] = True
+    return d
+
+
+def child(config, setup, counts):
+    """At each sample count, render once to compile, then time 3 renders; print the
+    median seconds per count as JSON."""
+    import time
+    import drjit as dr
+    mi = set_up('llvm_ad_rgb')
+    import fakefur_mi
+    d = dachshund_dict(mi, setup, 'volpath' in config,
+                       'layer' in config or 'shell' in config)
     if 'bare shell' in config:
         bare_shell(fakefur_mi.registry.fakefur_class('fakefur_shell'))
     scene = fakefur_mi.load_dict(d)
@@ -139,8 +147,9 @@ def main():
                          f'{t[2]:.3f}{unit} | {t[3]:.3f}{unit} | **{t[3] / t[0]:.2f}x** | '
                          f'{t[3] / t[1]:.2f}x | {t[2] / t[0]:.2f}x |')
     path = os.path.join(RESULTS, 'layer_cost.md')
-    with open(path, 'w') as fh:
+    with open(path + '.tmp', 'w') as fh:
         fh.write('\n'.join(lines) + '\n')
+    os.replace(path + '.tmp', path)
     print('\n'.join(lines))
 
 
