@@ -46,6 +46,16 @@ def scratch(name):
         shutil.rmtree(path, ignore_errors=True)
 
 
+def write_report(name, lines):
+    """Write the report ``lines`` to benchmarks/results/``name`` (whole or not at all:
+    through a temporary file beside it) and print them."""
+    path = os.path.join(RESULTS, name)
+    with open(path + '.tmp', 'w') as fh:
+        fh.write('\n'.join(lines) + '\n')
+    os.replace(path + '.tmp', path)
+    print('\n'.join(lines))
+
+
 def machine():
     """One line naming the machine and the variant that the figures come from."""
     import drjit as dr

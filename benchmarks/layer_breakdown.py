@@ -34,7 +34,7 @@ import statistics
 import subprocess
 import sys
 
-from common import HERE, RESULTS, machine, set_up
+from common import HERE, machine, set_up, write_report
 from layer_cost import SETUPS, bare_shell, dachshund_dict
 
 CONFIGS = ('fake fur, path', 'fake fur, volpath', 'bare shell', 'the chord', 'the layer',
@@ -122,11 +122,7 @@ def main():
                      f'{med[c] / path_t:.2f}x | {step} |')
     lines += ['', '"This piece": what the configuration adds to the one above it (bare '
               'shell to the layer), as a share of fake fur\'s time under volpath.']
-    path = os.path.join(RESULTS, 'layer_breakdown.md')
-    with open(path + '.tmp', 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    os.replace(path + '.tmp', path)
-    print('\n'.join(lines))
+    write_report('layer_breakdown.md', lines)
 
 
 if __name__ == '__main__':

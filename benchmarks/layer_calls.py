@@ -21,12 +21,11 @@ ratios by about 0.1). Writes benchmarks/results/layer_calls.md.
 """
 
 import argparse
-import os
 import time
 
 import numpy as np
 
-from common import RESULTS, machine, set_up
+from common import machine, set_up, write_report
 
 JITTER = 16
 PACKET = 16  # lanes of an AVX-512 packet in Dr.Jit's LLVM backend
@@ -183,11 +182,7 @@ def main():
               f'shell\'s `eval` costs {all_eval / len(graze) * 1e9:.0f} ns a ray over them '
               f'against {reached_eval / dr.width(idx) * 1e9:.0f} ns over those that reach '
               'the skin.']
-    path = os.path.join(RESULTS, 'layer_calls.md')
-    with open(path + '.tmp', 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    os.replace(path + '.tmp', path)
-    print('\n'.join(lines))
+    write_report('layer_calls.md', lines)
 
 
 if __name__ == '__main__':

@@ -33,7 +33,7 @@ import statistics
 import subprocess
 import sys
 
-from common import HERE, RESULTS, machine, set_up
+from common import HERE, machine, set_up, write_report
 
 CONFIGS = ('fake fur, path', 'fake fur, volpath', 'bare shell, volpath',
            'fake fur + layer, volpath')
@@ -146,11 +146,7 @@ def main():
             lines.append(f'| {s} | {label} | {t[0]:.3f}{unit} | {t[1]:.3f}{unit} | '
                          f'{t[2]:.3f}{unit} | {t[3]:.3f}{unit} | **{t[3] / t[0]:.2f}x** | '
                          f'{t[3] / t[1]:.2f}x | {t[2] / t[0]:.2f}x |')
-    path = os.path.join(RESULTS, 'layer_cost.md')
-    with open(path + '.tmp', 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    os.replace(path + '.tmp', path)
-    print('\n'.join(lines))
+    write_report('layer_cost.md', lines)
 
 
 if __name__ == '__main__':
