@@ -47,12 +47,12 @@ def scratch(name):
 
 
 def write_report(name, lines):
-    """Write the report ``lines`` to benchmarks/results/``name`` (whole or not at all:
-    through a temporary file beside it) and print them."""
-    path = os.path.join(RESULTS, name)
-    with open(path + '.tmp', 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    os.replace(path + '.tmp', path)
+    """Write the report ``lines`` to benchmarks/results/``name``, whole or not at all
+    (fakefur_mi.images.atomic_outputs, as the fakefur command writes), and print them."""
+    from fakefur_mi.images import atomic_outputs
+    with atomic_outputs([os.path.join(RESULTS, name)]) as (tmp,):
+        with open(tmp, 'w') as fh:
+            fh.write('\n'.join(lines) + '\n')
     print('\n'.join(lines))
 
 

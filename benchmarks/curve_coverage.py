@@ -25,7 +25,7 @@ import os
 
 import numpy as np
 
-from common import RESULTS, machine, scratch
+from common import machine, scratch, write_report
 from fakefur_mi.strands import crossings
 
 LIFT = 0.2
@@ -100,10 +100,7 @@ def main():
     set_variant(args.variant)
     with scratch('curve_coverage') as workdir:
         lines = report(mi, workdir)
-    path = os.path.join(RESULTS, 'curve_coverage.md')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    print('\n'.join(lines))
+    write_report('curve_coverage.md', lines)
 
 
 if __name__ == '__main__':

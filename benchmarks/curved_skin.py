@@ -18,12 +18,11 @@ Writes benchmarks/results/curved_skin.md.
 """
 
 import argparse
-import os
 
 import numpy as np
 
 import speed_vs_error as B
-from common import machine, scratch
+from common import machine, scratch, write_report
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 SPP = 256
@@ -124,10 +123,7 @@ def main():
     set_variant(args.variant)
     with scratch('curved_strands') as workdir:
         lines = report(mi, workdir)
-    path = os.path.join(B.OUT, 'curved_skin.md')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    print('\n'.join(lines))
+    write_report('curved_skin.md', lines)
 
 
 def report(mi, workdir):

@@ -18,7 +18,7 @@ import tempfile
 
 import numpy as np
 
-from common import RESULTS, machine, set_up
+from common import RESULTS, machine, set_up, write_report
 
 LENGTH, RB, RT, DENSITY = 0.08, 1e-4, 5e-5, 41700.0
 TANGENT = (1.0, 1.0, 3.0)
@@ -89,9 +89,7 @@ def main():
             lines.append(f'| {kind} | {c:.3f} | {s:.4f} | {e:.4f} | {la:.4f} | {z:+.2f} |')
     fig.tight_layout()
     fig.savefig(os.path.join(RESULTS, 'outline_coverage.png'), dpi=110)
-    with open(os.path.join(RESULTS, 'outline_coverage.md'), 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    print('\n'.join(lines))
+    write_report('outline_coverage.md', lines)
 
 
 if __name__ == '__main__':

@@ -16,12 +16,11 @@ the other). Writes benchmarks/results/seam_profile.md.
 """
 
 import argparse
-import os
 
 import numpy as np
 
 import speed_vs_error as B
-from common import machine, scratch
+from common import machine, scratch, write_report
 
 BINS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.7, 1.0)
 RIM = (-12, -8, -4, -2, 0, 2, 4, 8, 12)  # signed pixel distances from the skin's outline
@@ -110,10 +109,7 @@ def main():
         for a, b, px, r in qrows:
             lines.append(f'| {quarter} | {a} to {b} | {px:,} | {r["layer"]:.3f} | '
                          f'{r["hybrid"]:.3f} | {r["curved"]:.3f} |')
-    path = os.path.join(B.OUT, 'seam_profile.md')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
-    print('\n'.join(lines))
+    write_report('seam_profile.md', lines)
 
 
 if __name__ == '__main__':
