@@ -53,10 +53,9 @@ def child(config, spp):
     import drjit as dr
     mi = set_up('llvm_ad_rgb')
     import fakefur_mi
-    d = dachshund_dict(mi, SETUPS[0], config != 'fake fur, path',
-                       not config.startswith('fake fur'))
-    if config.endswith('prbvolpath'):
-        d['integrator'] = dict(d['integrator'], type='prbvolpath')
+    integrator = (None if config == 'fake fur, path' else
+                  'prbvolpath' if config.endswith('prbvolpath') else 'volpath')
+    d = dachshund_dict(mi, SETUPS[0], integrator, not config.startswith('fake fur'))
     cls = fakefur_mi.registry.fakefur_class('fakefur_shell')
     if config == 'bare shell':
         bare_shell(cls)

@@ -54,16 +54,17 @@ def bare_shell(cls):
     cls._chord = chord
 
 
-def dachshund_dict(mi, setup, volpath, shell):
-    """The Dachshund of ``setup`` (one of SETUPS) as a dict scene: with ``volpath``
-    its integrator switched to volpath, with ``shell`` the coat given the layer."""
+def dachshund_dict(mi, setup, integrator, shell):
+    """The Dachshund of ``setup`` (one of SETUPS) as a dict scene: its integrator of
+    type ``integrator`` (the scene's own, ``path``, where None), with ``shell`` the coat
+    given the layer."""
     from fakefur_mi.scenes import dachshund
     from speed_vs_error import dachshund_case, single
     d = dachshund.make_scene('fig4') if setup == SETUPS[0] else \
         single(dachshund_case(mi))['scene']
     key = 'dog'
-    if volpath:
-        d['integrator'] = dict(d['integrator'], type='volpath')
+    if integrator is not None:
+        d['integrator'] = dict(d['integrator'], type=integrator)
     d[key] = dict(d[key])
     fur = d[key]['bsdf'] = dict(d[key]['bsdf'])
     if 'hair_area' in fur:  # Figure 4's A_h = 0.15 as hairs 0.3 long (the layer needs l)
@@ -82,7 +83,7 @@ def child(config, setup, counts):
     import drjit as dr
     mi = set_up('llvm_ad_rgb')
     import fakefur_mi
-    d = dachshund_dict(mi, setup, 'volpath' in config,
+    d = dachshund_dict(mi, setup, 'volpath' if 'volpath' in config else None,
                        'layer' in config or 'shell' in config)
     if 'bare shell' in config:
         bare_shell(fakefur_mi.registry.fakefur_class('fakefur_shell'))
