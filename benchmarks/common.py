@@ -46,13 +46,18 @@ def scratch(name):
         shutil.rmtree(path, ignore_errors=True)
 
 
-def write_report(name, lines):
-    """Write the report ``lines`` to benchmarks/results/``name``, whole or not at all
-    (fakefur_mi.images.atomic_outputs, as the fakefur command writes), and print them."""
+def save_report(path, lines):
+    """Write the report ``lines`` to ``path``, whole or not at all
+    (fakefur_mi.images.atomic_outputs, as the fakefur command writes)."""
     from fakefur_mi.images import atomic_outputs
-    with atomic_outputs([os.path.join(RESULTS, name)]) as (tmp,):
+    with atomic_outputs([path]) as (tmp,):
         with open(tmp, 'w') as fh:
             fh.write('\n'.join(lines) + '\n')
+
+
+def write_report(name, lines):
+    """save_report to benchmarks/results/``name``, then print the report."""
+    save_report(os.path.join(RESULTS, name), lines)
     print('\n'.join(lines))
 
 

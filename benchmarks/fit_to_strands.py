@@ -23,16 +23,11 @@ Dachshund's floor bounces once); writes fit_to_strands_fibre.md and .png.
 import argparse
 import os
 import platform
-import sys
 import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-OUT = os.path.join(HERE, 'results')
-sys.path.insert(0, HERE)
-sys.path.insert(0, ROOT)
+from common import RESULTS as OUT, save_report
 
 PARAMS = ['kd', 'ks', 'exponent', 'shadow', 'density']
 
@@ -162,8 +157,7 @@ def main():
     for f in os.listdir(work):
         os.remove(os.path.join(work, f))
     os.rmdir(work)
-    with open(os.path.join(OUT, stem + '.md'), 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
+    save_report(os.path.join(OUT, stem + '.md'), lines)
     from fakefur_mi.images import hstack, label_image, vstack, write_png
     blocks = [label_image(hstack(row), [name]) for name, row in panels]
     w = max(b.shape[1] for b in blocks)

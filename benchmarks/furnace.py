@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from common import RESULTS, machine, set_up, sphere_scene
+from common import RESULTS, machine, save_report, set_up, sphere_scene
 
 DENSITIES = (0.1, 1.0, 10.0, 100.0)   # D A_h = 0.015 .. 15 with A_h = 0.15
 TANGENTS = ((1.0, 0.0, 0.2), (0.3, -1.0, 0.2), (0.0, 0.1, 1.0))
@@ -116,9 +116,7 @@ def main():
             lines.append(f'| {da:g} | {length:g} | {t} | {label} | {inside:.3f} | '
                          + ' | '.join(f'{v:.3f}' for v in rim) + ' |')
             print(lines[-1])
-    os.makedirs(RESULTS, exist_ok=True)
-    with open(os.path.join(RESULTS, 'furnace.md'), 'w') as f:
-        f.write('\n'.join(lines) + '\n')
+    save_report(os.path.join(RESULTS, 'furnace.md'), lines)
     print('\n'.join(lines[:5]))
 
 

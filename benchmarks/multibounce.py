@@ -35,7 +35,7 @@ import sys
 
 import numpy as np
 
-from common import RESULTS, machine, set_up
+from common import RESULTS, machine, save_report, set_up
 from speed_vs_error import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
                             shape_mask, silhouette_band, sphere_case, time_to_reach,
                             timed_render)
@@ -241,8 +241,7 @@ def report(results, ref_spp, path):
     for r in results:
         lines.append(f'| {r["name"]} | {r["strands"]:,} | {r["bytes"] / 2 ** 20:.1f} MiB | '
                      f'0 | {r["mask_px"]:,} ({r["inner_px"]:,}) |')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
+    save_report(path, lines)
 
 
 def main():

@@ -39,7 +39,7 @@ import time
 
 import numpy as np
 
-from common import scratch, sphere_scene
+from common import save_report, scratch, sphere_scene
 from fakefur_mi.layer import own_key
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -504,8 +504,7 @@ def report_sweeps(sweeps, machine, path):
                      f'{cell(e["seam_strands"], e["seam_strands_px"])} | '
                      f'{cell(e["seam_fake"], e["seam_fake_px"])} | '
                      f'{"-" if step is None else f"{step:+.2f}"} |')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
+    save_report(path, lines)
 
 
 def report(results, machine, path):
@@ -563,8 +562,7 @@ def report(results, machine, path):
                      f'{fl["inner"]["ciede2000"]:.2f} | {fl["band"]["ciede2000"]:.2f} | - | - | '
                      f'{mem["strands"] / 2 ** 20:.1f} MiB |')
         lines.append('')
-    with open(path, 'w') as fh:
-        fh.write('\n'.join(lines) + '\n')
+    save_report(path, lines)
 
 
 def main():
