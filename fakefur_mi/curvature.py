@@ -22,12 +22,13 @@ DIVERGENCE = 'vertex_hair_divergence'
 
 def mesh_arrays(mi, shape):
     """(vertices (V, 3), faces (F, 3), unit vertex normals (V, 3)) of a triangle mesh,
-    float64; the normals area-weighted from the faces where the mesh has none."""
-    params = mi.traverse(shape)
-    v = np.array(params['vertex_positions'], np.float64).reshape(-1, 3)
-    f = np.array(params['faces'], np.int64).reshape(-1, 3)
+    float64; the normals area-weighted from the faces where the mesh has none. Read
+    from the mesh's own buffers (world space), which every Mitsuba mesh has, also
+    those that ``traverse`` hands out only as a transform (Mitsuba's rectangle)."""
+    v = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
+    f = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
     if shape.has_vertex_normals():
-        n = np.array(params['vertex_normals'], np.float64).reshape(-1, 3)
+        n = np.array(shape.vertex_normals_buffer(), np.float64).reshape(-1, 3)
     else:
         fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
         n = np.zeros_like(v)

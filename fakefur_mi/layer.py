@@ -8,8 +8,11 @@ before. :func:`with_layer` takes a loaded scene and returns it with the shells
 (the same objects, a new ``mi.Scene``); :func:`load_file` and :func:`load_dict`
 are Mitsuba's loaders followed by it. Shells grow over triangle meshes (offset
 along the vertex normals, per-vertex height; UVs and mesh attributes copied, so
-that the coat's textures read the same values), spheres and cylinders (one
-height).
+that the coat's textures read the same values; read from the mesh's buffers, so
+Mitsuba's rectangle, whose ``traverse`` gives only its transform, too), spheres and
+cylinders (one height). The layer is closed where the skin is: at an open mesh's
+border (a rectangle's edges) it has no side, and a ray that leaves it there meets
+no hair.
 
 The layer's shadow rays must pass the shell's null transmission, which Mitsuba's
 ``path`` and ``prb`` integrators do not do: they become ``volpath`` and
@@ -24,7 +27,7 @@ import numpy as np
 from .bsdfs.fakefur import mesh_attributes
 from .curvature import mesh_arrays, with_curvature
 from .model import LAYER_TZ_MIN, hair_curvature, layer_top
-from .params import FakeFurError
+from .params import FakeFurError, shape_name
 
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
               'PRBVolpathIntegrator'}
@@ -68,8 +71,9 @@ def _skin_points(mi, shape, points, normals):
     return si
 
 
-def _vertex_interactions(mi, mesh, faces, normals):
-    """Surface interactions at each vertex of ``mesh`` itself (on one face around it)."""
+def _vertex_interactions(mi, mesh, p, faces, normals):
+    """Surface interactions at each vertex ``p`` of ``mesh`` itself (on one face around
+    it)."""
     import drjit as dr
     nv = len(normals)
     face = np.zeros(nv, np.uint32)
@@ -80,7 +84,6 @@ def _vertex_interactions(mi, mesh, faces, normals):
     uv = np.zeros((2, nv), np.float32)
     uv[0, corner == 1] = 1.0
     uv[1, corner == 2] = 1.0
-    p = np.array(mi.traverse(mesh)['vertex_positions'], np.float64).reshape(-1, 3)
     if scalar(mi):
         out = []
         for i in range(nv):
@@ -128,7 +131,7 @@ def heights(mi, shape, coat, points, normals):
 
 def _check_coat(shape, coat):
     if 'length' not in coat.m_textures:
-        raise FakeFurError(f'fakefur: the fur layer of shape "{shape.id()}" needs the hair '
+        raise FakeFurError(f'fakefur: the fur layer of {shape_name(shape)} needs the hair '
                            'length: give "length", "radius_base" and "radius_tip" instead '
                            'of "hair_area"')
 
@@ -146,12 +149,11 @@ def vertex_areas(v, f):
 def mesh_shell(mi, shape, coat):
     """A function (name, bsdf=None) -> mesh that builds the shell: ``shape`` offset along
     its vertex normals by the coat's h, with its faces, UVs and mesh attributes, and S."""
-    params = mi.traverse(shape)
     v, f, n = mesh_arrays(mi, shape)
     f = f.astype(np.uint32)
-    h = coat_heights(mi, _vertex_interactions(mi, shape, f, n), coat, len(v))
+    h = coat_heights(mi, _vertex_interactions(mi, shape, v, f, n), coat, len(v))
     if np.all(np.isnan(h)):
-        raise FakeFurError(f'fakefur: cannot find the skin of shape "{shape.id()}" under its '
+        raise FakeFurError(f'fakefur: cannot find the skin of {shape_name(shape)} under its '
                            'vertices to grow the fur layer')
     h = np.where(np.isnan(h), np.nanmedian(h), h)
     shell_v = (v + h[:, None] * n).astype(np.float32)
@@ -171,11 +173,11 @@ def mesh_shell(mi, shape, coat):
         mp['vertex_normals'] = floats(n.astype(np.float32).ravel())
         mp['faces'] = ints(f.ravel())
         if shape.has_vertex_texcoords():
-            mp['vertex_texcoords'] = floats(np.array(params['vertex_texcoords'],
+            mp['vertex_texcoords'] = floats(np.array(shape.vertex_texcoords_buffer(),
                                                      dtype=np.float32))
         mp.update()
         for key in attributes:
-            data = np.array(params[key], dtype=np.float32)
+            data = np.array(shape.attribute_buffer(key), dtype=np.float32)
             count = len(v) if key.startswith('vertex_') else len(f)
             m.add_attribute(key, len(data) // count, data)
         m.add_attribute(SPREAD, 1, spread.astype(np.float32))
@@ -203,10 +205,10 @@ def analytic_shell(mi, shape, coat):
     h = heights(mi, shape, coat, p, n)
     h = h[~np.isnan(h)]
     if len(h) == 0:
-        raise FakeFurError(f'fakefur: cannot find the skin of shape "{shape.id()}" to grow '
+        raise FakeFurError(f'fakefur: cannot find the skin of {shape_name(shape)} to grow '
                            'the fur layer')
     if h.max() - h.min() > HEIGHT_SPREAD * h.max():
-        raise FakeFurError(f'fakefur: the fur layer over the {kind} "{shape.id()}" needs one '
+        raise FakeFurError(f'fakefur: the fur layer over {shape_name(shape)} needs one '
                            f'hair height everywhere (here h = l max(T.N, {LAYER_TZ_MIN}) is '
                            f'{h.min():.4g} to {h.max():.4g}): use a mesh')
     height = float(np.mean(h))
@@ -233,7 +235,8 @@ def shell_shape(mi, shape, coat):
         copy = mi.load_dict(copy)
     else:
         raise FakeFurError(f'fakefur: the fur layer grows over meshes, spheres and cylinders, '
-                           f'not a {kind} ("{shape.id()}")')
+                           f'not over {shape_name(shape)}'
+                           + (f' (a {kind})' if shape.id() else ''))
     ids = shape.id(), coat.id()
     bsdf = mi.load_dict({'type': 'fakefur_shell', 'coat': coat, 'skin': shape,
                          'layer': copy, 'spread': spread})

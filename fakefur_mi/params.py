@@ -101,6 +101,15 @@ class FakeFurError(ValueError):
     """A fakefur parameter has a bad value; the message names it and its range."""
 
 
+
+def shape_name(shape):
+    """A shape as messages name it: 'shape "dog"' by its id, or 'the unnamed mesh'
+    (sphere, rectangle, ...) where it has none, as shapes in XML often do."""
+    if shape.id():
+        return f'shape "{shape.id()}"'
+    kind = shape.class_name()
+    return 'the unnamed ' + ('mesh' if kind.endswith('Mesh') else kind.lower())
+
 def describe_range(lo, hi):
     if lo is not None and hi is not None:
         return f'in [{lo:g}, {hi:g}]'

@@ -7,6 +7,7 @@ stay differentiable.
 """
 
 import math
+import re
 
 import drjit as dr
 import mitsuba as mi
@@ -138,13 +139,22 @@ def test_rays_that_reach_the_skin_see_exactly_the_coat(variant_llvm_ad_rgb):
     """eval, pdf and sample of the shell, for rays that go on to the skin, are the
     coat's at the point where they reach it (directions carried between the frames)."""
     scene = fakefur_mi.load_dict(sphere_scene(coat(multiple_scattering=True)))
-    skin_only = mi.load_dict({'type': 'scene', 'ball': scene.shapes()[0]})
     n = 4096
     rng = np.random.default_rng(0)
     r = np.sqrt(rng.random(n)) * 0.999
     phi = rng.random(n) * 2 * np.pi
     o = np.stack([r * np.cos(phi), np.full(n, -5.0), r * np.sin(phi)], 1)
-    ray = mi.Ray3f(mi.Point3f(o.astype(np.float32).T), mi.Vector3f(0, 1, 0))
+    check_the_shell_is_the_coat(scene, 'ball', o, [0, 1, 0], rng)
+
+
+def check_the_shell_is_the_coat(scene, skin_id, origins, direction, rng):
+    """The shell's eval, pdf, sample and null transmission for rays from ``origins``
+    along ``direction``, all of which reach the skin, against the coat's where they
+    reach it."""
+    skin = next(s for s in scene.shapes() if s.id() == skin_id)
+    skin_only = mi.load_dict({'type': 'scene', skin_id: skin})
+    n = len(origins)
+    ray = mi.Ray3f(mi.Point3f(origins.astype(np.float32).T), mi.Vector3f(direction))
     si = scene.ray_intersect(ray)
     assert np.all(np.array(si.shape == mi.ShapePtr(shell_of(scene))))
     sk = skin_only.ray_intersect(ray)
@@ -166,6 +176,34 @@ def test_rays_that_reach_the_skin_see_exactly_the_coat(variant_llvm_ad_rgb):
                        atol=1e-4)
     assert np.array_equal(np.array(bsa.sampled_type), np.array(bsb.sampled_type))
     assert np.allclose(np.array(shell_bsdf.eval_null_transmission(si)), 0.0)
+
+
+def test_the_layer_grows_over_mitsubas_rectangle(variant_llvm_ad_rgb):
+    """Mitsuba's rectangle is a mesh whose ``traverse`` hands out only its transform:
+    its shell is read from the mesh's own buffers, its four corners raised by h along
+    the normal, and rays that reach it see exactly the coat."""
+    to_world = (mi.ScalarTransform4f().translate([0.2, 0.0, 0.1])
+                .rotate([1, 0, 0], 90.0).scale([0.8, 0.6, 1.0]))
+    d = sphere_scene(coat(multiple_scattering=True))
+    d['ball'] = {'type': 'rectangle', 'to_world': to_world, 'bsdf': d['ball']['bsdf']}
+    scene = fakefur_mi.load_dict(d)
+    skin = next(s for s in scene.shapes() if s.id() == 'ball')
+    corners = np.array([[x, y, 0.0] for x, y in ((-1, -1), (1, -1), (-1, 1), (1, 1))])
+    m = np.array(to_world.matrix, np.float64)
+    world = corners @ m[:3, :3].T + m[:3, 3]
+    normal = m[:3, :3] @ [0.0, 0.0, 1.0]
+    normal /= np.linalg.norm(normal)
+    shell = np.array(shell_of(scene).vertex_positions_buffer()).reshape(-1, 3)
+    skin_v = np.array(skin.vertex_positions_buffer()).reshape(-1, 3)
+    order = [int(np.argmin(np.linalg.norm(skin_v - w, axis=1))) for w in world]
+    assert np.allclose(skin_v[order], world, atol=1e-5)
+    assert np.allclose(shell[order], world + HEIGHT * normal, atol=1e-5)
+    # rays down the normal onto the skin, from in front of the shell
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-0.95, 0.95, (2048, 2))
+    on = np.c_[u, np.zeros(len(u))] @ m[:3, :3].T + m[:3, 3]
+    down = [float(c) for c in -normal]
+    check_the_shell_is_the_coat(scene, 'ball', on + 2.0 * normal, down, rng)
 
 
 def _chord_against_trace(kind, n=100000):
@@ -657,11 +695,28 @@ def test_xml_and_python_scenes_get_the_layer(variant_llvm_ad_rgb, tmp_path):
     assert sorted(s.id() for s in scene.shapes()) == ['ball', 'ball_shell']
 
 
-def test_xml_layer_error_is_one_line(variant_llvm_ad_rgb, tmp_path):
+@pytest.mark.parametrize('old, new, message', [
+    ('<integrator type="path"><integer name="max_depth" value="4"/></integrator>',
+     '<integrator type="direct"/>', 'needs an integrator'),
+    # a shape without an id (as XML shapes often are) is named by its kind
+    ('<shape type="sphere" id="ball">', '<shape type="disk">',
+     'grows over meshes, spheres and cylinders, not over the unnamed disk$'),
+    ('<shape type="sphere" id="ball">', '<shape type="disk" id="rug">',
+     r'not over shape "rug" \(a Disk\)$'),
+    ('<shape type="sphere" id="ball">', '<shape type="sphere">',
+     'the fur layer of the unnamed sphere needs the hair length'),
+])
+def test_xml_layer_error_is_one_line(variant_llvm_ad_rgb, tmp_path, old, new, message):
     path = tmp_path / 'bad.xml'
-    path.write_text(XML.replace('<integrator type="path"><integer name="max_depth" value="4"/>'
-                                '</integrator>', '<integrator type="direct"/>'))
-    with pytest.raises(SceneError, match='needs an integrator') as e:
+    text = XML.replace(old, new)
+    if 'hair length' in message:  # hair_area instead of the length and radii
+        for name in ('length', 'radius_base'):
+            text = re.sub(f'<float name="{name}" value="[^"]*"/>', '', text)
+        text = re.sub('<float name="radius_tip" value="[^"]*"/>',
+                      '<float name="hair_area" value="1.2e-5"/>', text)
+    assert text != XML
+    path.write_text(text)
+    with pytest.raises(SceneError, match=message) as e:
         load_scene(str(path))
     assert '\n' not in str(e.value)
 

@@ -168,7 +168,8 @@ from ..llvm import check_llvm
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE,
                       FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError, check_hair_count,
-                      check_range, check_surface_cos, check_tangent_space, srgb8_to_linear)
+                      check_range, check_surface_cos, check_tangent_space, shape_name,
+                      srgb8_to_linear)
 
 
 def texture_range(mi, tex):
@@ -409,8 +410,8 @@ def make_fakefur_class(mi):
                 return
             have = mesh_attributes(mi, shape)
             raise FakeFurError(
-                f'fakefur: the tangent reads the mesh attribute "{name}", which shape '
-                f'"{shape.id()}" does not have; it has ' +
+                f'fakefur: the tangent reads the mesh attribute "{name}", which '
+                f'{shape_name(shape)} does not have; it has ' +
                 (', '.join(f'"{a}"' for a in have) if have else 'none') +
                 (f' (did you mean "{close}"?)' if (close := nearest(name, have)) else ''))
 
