@@ -295,9 +295,10 @@ class ViewServer:
                 self.loop.add_signal_handler(sig, self.stopping.set)
             except (NotImplementedError, RuntimeError, ValueError):
                 pass  # not the main thread: stop() ends it
-        runner = web.AppRunner(self._app(), access_log=None, handle_signals=False)
+        runner = web.AppRunner(self._app(), access_log=None, handle_signals=False,
+                               shutdown_timeout=SHUTDOWN_S)
         await runner.setup()
-        site = web.TCPSite(runner, self.host, self.port, shutdown_timeout=SHUTDOWN_S)
+        site = web.TCPSite(runner, self.host, self.port)
         try:
             await site.start()
         except OSError as e:
