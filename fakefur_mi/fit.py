@@ -19,7 +19,7 @@ import numpy as np
 
 from . import xmlscene
 from .images import ImageError, read_linear, tonemap, write_exr
-from .params import COLOR_PARAMS, FLOAT_PARAMS
+from .params import COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, shape_name
 from .scene import Progress, SceneError, load_scene
 
 FITTABLE = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS)
@@ -189,6 +189,22 @@ AVERAGE_TAIL = 0.25
 FINAL_LR = 0.1
 
 
+def check_layer_heights(scenes, names):
+    """Refuse to fit a parameter that sets the height of a fur layer the scenes grew: the
+    shell is built once, when the scene loads, and would not follow."""
+    for scene in scenes:
+        for shape in scene.shapes():
+            coat = shape.bsdf()
+            if not getattr(coat, 'm_layer_grown', False):
+                continue
+            for name in names:
+                if name in LAYER_HEIGHT_PARAMS and name in coat.m_textures:
+                    raise FitError(f'"{name}" sets the height of the fur layer ("shell") of '
+                                   f'{shape_name(shape)}, which is grown once, when the scene '
+                                   f'loads, and would not follow the fit: fit "{name}" '
+                                   'without "shell", then give the coat "shell" again')
+
+
 class _Problem:
     """The views (scene, parameters, target) and the latents that they share."""
 
@@ -207,6 +223,7 @@ class _Problem:
         for _, params, _ in self.views[1:]:
             if resolve(params, names) != self.resolved:
                 raise FitError('the views resolve the parameters to different scene keys')
+        check_layer_heights(scenes, names)
         self.latents = [Latent(n, k, first[k]) for n, k in self.resolved]
 
     def apply(self, values):

@@ -240,6 +240,7 @@ def shell_shape(mi, shape, coat):
     ids = shape.id(), coat.id()
     bsdf = mi.load_dict({'type': 'fakefur_shell', 'coat': coat, 'skin': shape,
                          'layer': copy, 'spread': spread})
+    coat.m_layer_grown = True  # its height is fixed now (LAYER_HEIGHT_PARAMS)
     shape.set_id(ids[0])  # load_dict names a loaded object after its key: undo that
     coat.set_id(ids[1])
     if shape.is_mesh():

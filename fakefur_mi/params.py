@@ -55,6 +55,9 @@ COLOR_PARAMS = {
 }
 
 GEOMETRY_PARAMS = ('length', 'radius_base', 'radius_tip')
+# the coat's parameters that set the fur layer's height h = l max(T.N, z_min) (over
+# curved skin, the hairs' climb): the loaders grow the shell from them once
+LAYER_HEIGHT_PARAMS = ('length', 'lift', 'tangent', 'curvature', 'curvature_shear')
 DEFAULT_TANGENT = (1.0, 1.0, 3.0)
 DEFAULT_HAIR_COUNT = 100
 # local: T in the shading frame; world: T in world space; comb: T is a world-space comb

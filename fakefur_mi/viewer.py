@@ -25,9 +25,9 @@ import numpy as np
 from . import xmlscene
 from .images import atomic_outputs, tonemap, write_exr, write_png
 from .layer import with_layer
-from .params import (COLOR_PARAMS, FLOAT_PARAMS, TANGENT_SPACES, DEFAULT_MULTIPLE_SCATTERING,
-                     DEFAULT_TANGENT_SPACE, FakeFurError, check_hair_count, check_range,
-                     srgb8_to_linear)
+from .params import (COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, TANGENT_SPACES,
+                     DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT_SPACE, FakeFurError,
+                     check_hair_count, check_range, srgb8_to_linear)
 from .scene import (SceneError, check_film_memory, check_scene, mitsuba_message,
                     orbit_target, run_scene_script, set_resolution)
 
@@ -235,6 +235,10 @@ class View:
         mi, p = self.mi, self.params
         group = f'{prefix} (fakefur)'
         root = self.tree
+        # the coat (the object that holds hair_count): where it has a fur layer, the
+        # parameters that set the layer's height reload the scene, which grows it anew
+        coat = p.properties[f'{prefix}.hair_count'][2]
+        regrow = getattr(coat, 'm_layer_grown', False)
 
         def write_prop(el_factory):
             def write(tree, v):
@@ -285,7 +289,8 @@ class View:
             else:
                 lo, hi = min(lo, v) if v > 0 else lo, max(hi, v)
             self._float_control(prefix, group, name, par.doc, v, kind, lo, hi,
-                                (par.lo, par.hi), write_prop)
+                                (par.lo, par.hi), write_prop,
+                                reload=regrow and name in LAYER_HEIGHT_PARAMS)
 
         # hair_count: a plain value (0: the n -> infinity limit)
         hkey = f'{prefix}.hair_count'
@@ -324,7 +329,8 @@ class View:
             self._add(Control(f'{prefix}.tangent', 'tangent', group, 'vector', t, -1.0, 1.0,
                               doc='T, the hair direction', check=check_tangent,
                               push=push_tangent, write=write_prop(lambda v: ET.Element(
-                                  'vector', name='tangent', value=xmlscene.numbers(v)))))
+                                  'vector', name='tangent', value=xmlscene.numbers(v))),
+                              reload=regrow))
 
         # the two switches that change the kernel: applied by reloading the scene
         el = xmlscene.object_at(root, prefix)
@@ -357,7 +363,8 @@ class View:
                               lambda v: ET.Element('string', name='tangent_space', value=v)),
                           reload=True))
 
-    def _float_control(self, prefix, group, name, doc, v, kind, lo, hi, bounds, write_prop):
+    def _float_control(self, prefix, group, name, doc, v, kind, lo, hi, bounds, write_prop,
+                       reload=False):
         mi, p = self.mi, self.params
         key = f'{prefix}.{name}.value'
         cid = f'{prefix}.{name}'
@@ -380,7 +387,8 @@ class View:
 
         self._add(Control(cid, name, group, kind, v, lo, hi, doc=doc, check=check, push=push,
                           write=write_prop(lambda value: ET.Element(
-                              'float', name=name, value=xmlscene.number(value)))))
+                              'float', name=name, value=xmlscene.number(value))),
+                          reload=reload))
 
     def _light_controls(self, ident):
         mi, p = self.mi, self.params

@@ -671,6 +671,46 @@ XML = """<scene version="3.0.0">
 """
 
 
+def test_a_change_of_the_layers_height_after_loading_is_warned_once(variant_llvm_ad_rgb,
+                                                                    capfd):
+    """The shell is grown when the scene loads: a later change of the length, through
+    Mitsuba's traverse, leaves it where it was, and the coat says so once; a change that
+    the layer follows (it reads the density at each ray) says nothing."""
+    def logged():  # Mitsuba's log, on stdout in a Python process
+        out = capfd.readouterr()
+        return out.out + out.err
+
+    scene = fakefur_mi.load_dict(sphere_scene(coat()))
+    params = mi.traverse(scene)
+    params['ball.bsdf.density.value'] = DENSITY / 2
+    params.update()
+    assert 'fur layer' not in logged()
+    for length in (0.1, 0.12):
+        params['ball.bsdf.length.value'] = length
+        params.update()
+    log = logged()
+    assert log.count('"length" changed, but the fur layer ("shell") stays at the height') == 1
+    assert 'WARN' in log
+    # without the layer, nothing to say
+    plain = mi.traverse(fakefur_mi.load_dict(sphere_scene(coat(shell=False))))
+    plain['ball.bsdf.length.value'] = 0.1
+    plain.update()
+    assert 'fur layer' not in logged()
+
+
+def test_the_fit_refuses_the_layers_height(variant_llvm_ad_rgb, tmp_path):
+    """fakefur fit would move the length under a shell that stays: refused in one line
+    that names the parameter and the shape."""
+    from fakefur_mi.fit import FitError, fit
+    path = tmp_path / 'ball.xml'
+    path.write_text(XML)
+    with pytest.raises(FitError, match=r'^"length" sets the height of the fur layer '
+                       r'\("shell"\) of shape "ball"') as e:
+        fit(str(path), np.zeros((32, 32, 3)), ['density', 'length'], iters=1,
+            progress=False)
+    assert '\n' not in str(e.value)
+
+
 def test_xml_and_python_scenes_get_the_layer(variant_llvm_ad_rgb, tmp_path):
     path = tmp_path / 'ball.xml'
     path.write_text(XML)

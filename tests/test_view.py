@@ -245,6 +245,32 @@ def test_view_command_refuses_bad_input_in_one_line(args, words, capsys, tmp_pat
     assert not (tmp_path / 'saved').exists()
 
 
+def test_the_layers_height_controls_grow_it_anew(variant_llvm_ad_rgb, tmp_path):
+    """Under a coat with the fur layer, the length reloads the scene, so that the
+    shell stands at the new height; the density (which the layer reads) does not.
+    Without the layer, the length does not reload either."""
+    from fakefur_mi.viewer import View
+    from test_layer import T_Z, XML as LAYER_XML
+    path = tmp_path / 'ball.xml'
+    path.write_text(LAYER_XML)
+    v = View(str(path), res=(16, 16), spp=1)
+    assert v.controls['ball.bsdf.length'].reload
+    assert not v.controls['ball.bsdf.density'].reload
+
+    def top():
+        shell = next(s for s in v.scene.shapes() if s.id() == 'ball_shell')
+        return np.array(shell.bbox().max)
+
+    assert np.allclose(top(), 1.0 + 0.08 * T_Z, rtol=1e-5)
+    v.set({'ball.bsdf.length': 0.16})
+    assert np.allclose(top(), 1.0 + 0.16 * T_Z, rtol=1e-5)
+    assert v.controls['ball.bsdf.length'].value == pytest.approx(0.16)
+    v.render_frame()
+    assert np.all(np.isfinite(v.image()))
+    path.write_text(LAYER_XML.replace('<boolean name="shell" value="true"/>', ''))
+    assert not View(str(path), res=(16, 16), spp=1).controls['ball.bsdf.length'].reload
+
+
 def test_a_coat_with_the_fur_layer_views_with_it(variant_llvm_ad_rgb, tmp_path):
     """A scene whose coat has "shell" gets its layer in the view, and the coat's
     density control drives it (the layer reads the coat's textures): more hair at

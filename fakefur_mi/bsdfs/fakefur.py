@@ -167,9 +167,9 @@ from .. import model
 from ..llvm import check_llvm
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE,
-                      FLOAT_PARAMS, GEOMETRY_PARAMS, FakeFurError, check_hair_count,
-                      check_range, check_surface_cos, check_tangent_space, shape_name,
-                      srgb8_to_linear)
+                      FLOAT_PARAMS, GEOMETRY_PARAMS, LAYER_HEIGHT_PARAMS, FakeFurError,
+                      check_hair_count, check_range, check_surface_cos, check_tangent_space,
+                      shape_name, srgb8_to_linear)
 
 
 def texture_range(mi, tex):
@@ -327,8 +327,10 @@ def make_fakefur_class(mi):
 
             self.m_multiple_scattering = bool(props.get('multiple_scattering',
                                                         DEFAULT_MULTIPLE_SCATTERING))
-            # the fur layer past the skin: grown by the loaders (fakefur_mi.layer)
+            # the fur layer past the skin: grown by the loaders (fakefur_mi.layer), which
+            # set m_layer_grown; a later change of its height is warned about once
             self.m_shell = bool(props.get('shell', False))
+            self.m_layer_grown = self.m_layer_warned = False
             self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
             check_tangent_space(self.m_tangent_space)
             if 'lift' in props and self.m_tangent_space != 'comb':
@@ -433,6 +435,13 @@ def make_fakefur_class(mi):
                              mi.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=[]):
+            moved = [k for k in LAYER_HEIGHT_PARAMS if k in keys]
+            if self.m_layer_grown and moved and not self.m_layer_warned:
+                self.m_layer_warned = True
+                mi.Log(mi.LogLevel.Warn,
+                       f'fakefur: "{moved[0]}" changed, but the fur layer ("shell") stays at '
+                       'the height it was grown at when the scene loaded: load the scene '
+                       'again to grow it anew')
             if 'hair_count' in keys or not keys:
                 if self.m_scalar:
                     check_hair_count(float(self.m_hair_count[0]))
