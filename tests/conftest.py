@@ -5,6 +5,8 @@ into this Mitsuba or has no device (cuda_* without a GPU, llvm_* without a
 usable LLVM library).
 """
 
+import gc
+
 import drjit as dr
 import mitsuba as mi
 import pytest
@@ -49,3 +51,15 @@ def _chi2_writes_to_tmp(request, tmp_path, monkeypatch):
     """mitsuba.chi2 writes chi2_data.py into the working directory: keep it out of the tree."""
     if 'chi2' in request.node.name:
         monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture(autouse=True)
+def _collect_between_tests():
+    """Collect the garbage of the tests before, as Mitsuba's own conftest clears Dr.Jit's
+    registry after each test: a plugin stays in that registry while it lives, and Dr.Jit
+    traces every registered BSDF into each later call on BSDFs. Objects in reference
+    cycles (a View and its controls) otherwise lived on into the next tests: after
+    test_view's layer tests, test_fit's fits ran 4x slower. (Before the test, since
+    pytest lets go of a test's fixture values only after its teardown.)"""
+    gc.collect()
+    yield

@@ -6,8 +6,10 @@ from the same parameters give them, load from XML and Python with one option, an
 stay differentiable.
 """
 
+import gc
 import math
 import re
+import weakref
 
 import drjit as dr
 import mitsuba as mi
@@ -792,6 +794,32 @@ def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind, tmp_path):
 
 
 # -- (d) differentiable -------------------------------------------------------------
+
+@pytest.mark.parametrize('skin,integrator', [('sphere', 'prb'), ('mesh', 'prb'),
+                                               ('sphere', 'path')])
+def test_a_layered_scene_is_freed_after_a_gradient_through_it(variant_llvm_ad_rgb, skin,
+                                                              integrator):
+    """Once the user drops a scene whose gradient went through the layer, its shell and
+    coat are gone. Dr.Jit keeps a differentiable symbolic conditional's functions in the
+    AD graph, which the coat's grad-enabled parameters keep alive: while the shell's
+    branches held the shell, the two kept each other alive for good, past Python's
+    collector, and Dr.Jit traced them into every later call on BSDFs (test_fit's fits
+    ran 4x slower after this module)."""
+    d = cow_scene(16) if skin == 'mesh' else sphere_scene(coat(), res=16)
+    d['integrator']['type'] = integrator
+    scene = fakefur_mi.load_dict(d)
+    params = mi.traverse(scene)
+    key = 'ball.bsdf.density.value'
+    dr.enable_grad(params[key])
+    params.update()
+    dr.backward(dr.sum(mi.render(scene, params, spp=2, seed=1), axis=None))
+    assert float(dr.grad(params[key])[0]) != 0.0
+    shell = shell_of(scene).bsdf()
+    refs = [weakref.ref(shell), weakref.ref(shell.m_coat)]
+    del scene, params, shell
+    gc.collect()
+    assert [r() for r in refs] == [None, None]
+
 
 def test_outline_gradient_matches_finite_differences(variant_llvm_ad_rgb):
     """d(sum of the outline ring)/d(density) through the layer (prbvolpath, reverse

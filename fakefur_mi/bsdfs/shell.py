@@ -75,6 +75,8 @@ the shell.
             'radius_tip': 5e-5, 'density': 41700.0, 'shell': True}}
 """
 
+import weakref
+
 import drjit as dr
 import numpy as np
 
@@ -182,7 +184,8 @@ def make_shell_class(mi):
                 if far:
                     pi = self.m_inner.ray_intersect_preliminary(ray, active=far)
             else:
-                pi = dr.if_stmt((), far, lambda: self.m_inner.ray_intersect_preliminary(
+                shell = weakref.ref(self)  # no reference from the branch (_outline)
+                pi = dr.if_stmt((), far, lambda: shell().m_inner.ray_intersect_preliminary(
                     ray, active=far), lambda: pi)
             hit = pi.compute_surface_interaction(ray, mi.RayFlags.All,
                                                  entering & pi.is_valid())
@@ -207,12 +210,14 @@ def make_shell_class(mi):
             face = mi.UInt32(face)
             alive = mi.Bool(active)
             step = dr.zeros(mi.UInt32, n)
+            # the body refers to the arrays, not to the shell (_outline)
+            faces, positions, neighbours = self.m_faces, self.m_positions, self.m_neighbours
 
             def body(face, alive, found, hit_t, hit_uv, step):
-                idx = dr.gather(mi.Vector3u, self.m_faces, face, alive)
-                p0 = dr.gather(mi.Point3f, self.m_positions, idx.x, alive)
-                e1 = dr.gather(mi.Point3f, self.m_positions, idx.y, alive) - p0
-                e2 = dr.gather(mi.Point3f, self.m_positions, idx.z, alive) - p0
+                idx = dr.gather(mi.Vector3u, faces, face, alive)
+                p0 = dr.gather(mi.Point3f, positions, idx.x, alive)
+                e1 = dr.gather(mi.Point3f, positions, idx.y, alive) - p0
+                e2 = dr.gather(mi.Point3f, positions, idx.z, alive) - p0
                 pv = dr.cross(ray.d, e2)
                 det = dr.dot(e1, pv)
                 flat = det == 0.0
@@ -232,7 +237,7 @@ def make_shell_class(mi):
                 corner = dr.select((w <= u) & (w <= v), mi.UInt32(0),
                                    dr.select(u <= v, mi.UInt32(1), mi.UInt32(2)))
                 alive &= ~inside & ~flat & steep
-                nxt = dr.gather(mi.UInt32, self.m_neighbours, face * 3 + corner, alive)
+                nxt = dr.gather(mi.UInt32, neighbours, face * 3 + corner, alive)
                 alive &= nxt != NO_FACE
                 face = dr.select(alive, nxt, face)
                 step += 1
@@ -252,24 +257,33 @@ def make_shell_class(mi):
             return pi
 
         def _outline(self, si, chord, fn, otherwise):
-            """fn(p, alpha) on the lanes of ``chord`` that pass the skin inside the layer
-            (p the coat's parameters at si, alpha the chord's opacity), the tuple
-            ``otherwise`` on the others. A symbolic conditional: the JIT compiles it as a
-            branch, so that the outline's work (the coat's textures, the chord's
-            quadrature, the hair) is done only where some lane of a packet is at the
-            outline. ``otherwise`` is made before the branch, and fn returns no value
-            made from constants alone inside it (take those from ``otherwise``: the LLVM
-            backend would define such a constant in the branch and use it after)."""
+            """fn(shell, p, alpha) on the lanes of ``chord`` that pass the skin inside the
+            layer (shell this BSDF, p the coat's parameters at si, alpha the chord's
+            opacity), the tuple ``otherwise`` on the others. A symbolic conditional: the
+            JIT compiles it as a branch, so that the outline's work (the coat's textures,
+            the chord's quadrature, the hair) is done only where some lane of a packet is
+            at the outline. ``otherwise`` is made before the branch, and fn returns no
+            value made from constants alone inside it (take those from ``otherwise``: the
+            LLVM backend would define such a constant in the branch and use it after).
+
+            Neither the branch nor fn holds a reference to the shell (fn takes it as an
+            argument, and does not name ``self``): under AD, Dr.Jit keeps a
+            differentiable conditional's functions in the graph, which the coat's
+            parameters keep alive, so a branch that held the shell would keep the shell,
+            its coat and their textures alive for good after a gradient (and Dr.Jit would
+            trace them into every later call on BSDFs)."""
             hit, _, graze, d = chord
+            shell = weakref.ref(self)
 
             def outline():
-                p = self.m_coat.fur_params(si, graze)
-                alpha, hairs = self._layer_opacity(si, hit, d, p, graze)
+                this = shell()
+                p = this.m_coat.fur_params(si, graze)
+                alpha, hairs = this._layer_opacity(si, hit, d, p, graze)
                 # where the ray meets its hair, in si's frame, for the hair's lobes
                 p.layer_hairs = [(w, model.LayerEnd(**dict(
                     h.__dict__, n=si.to_local(h.n), t=si.to_local(h.t),
                     t_e=si.to_local(h.t_e)))) for w, h in hairs]
-                return fn(p, alpha)
+                return fn(this, p, alpha)
 
             if isinstance(graze, bool):  # scalar variants: a Python branch
                 return outline() if graze else otherwise
@@ -395,10 +409,10 @@ def make_shell_class(mi):
             otherwise = (dr.zeros(mi.Float, _width(si)),
                          dr.zeros(mi.UnpolarizedSpectrum, _width(si)))
 
-            def outline(p, alpha):
+            def outline(shell, p, alpha):
                 hair = otherwise[1]
                 if hair_on:
-                    hair = alpha * self._hair_value(ctx, si, p, wo, enabled, active)
+                    hair = alpha * shell._hair_value(ctx, si, p, wo, enabled, active)
                 return alpha, hair
 
             alpha, hair = self._outline(si, chord, outline, otherwise)
@@ -422,8 +436,8 @@ def make_shell_class(mi):
                 zero = dr.zeros(mi.Float, _width(si))
                 uniform = zero + 0.25 * model.INV_PI
 
-                def outline(p, alpha):
-                    hair = self._hair_pdf(si, p, wo, uniform)
+                def outline(shell, p, alpha):
+                    hair = shell._hair_pdf(si, p, wo, uniform)
                     if enabled[0]:
                         hair *= dr.detach(alpha)
                     return alpha, hair
@@ -434,7 +448,7 @@ def make_shell_class(mi):
 
         def eval_null_transmission(self, si, active=True):
             chord = self._chord(si, active)
-            alpha, = self._outline(si, chord, lambda p, alpha: (alpha,),
+            alpha, = self._outline(si, chord, lambda shell, p, alpha: (alpha,),
                                    (dr.zeros(mi.Float, _width(si)),))
             return mi.UnpolarizedSpectrum(dr.select(active & _not(chord[1]), 1.0 - alpha, 0.0))
 
@@ -452,7 +466,7 @@ def make_shell_class(mi):
                          dr.zeros(mi.UnpolarizedSpectrum, n))
             uniform = otherwise[5] + 0.25 * model.INV_PI
 
-            def outline(p, alpha):
+            def outline(shell, p, alpha):
                 """The null event's weight and the hair met on the chord, where one is."""
                 if not enabled[0]:
                     alpha = dr.select(alpha > 0.0, 1.0, 0.0)
@@ -465,15 +479,15 @@ def make_shell_class(mi):
                                                   (1.0 - alpha) / dr.maximum(1.0 - a, 1e-12))
                 hair = active & (a > 0.0) & (sample1 < a)
                 u = dr.select(hair, sample1 / dr.select(hair, a, 1.0), 0.0)
-                if self.m_fibre:
+                if shell.m_fibre:
                     wo, glossy = model.sample_fibre(si.wi, p.tangent, p.exponent,
-                                                    self._p_spec(p), u, sample2)
+                                                    shell._p_spec(p), u, sample2)
                 else:
                     wo = mi.warp.square_to_uniform_sphere(sample2)
                     glossy = otherwise[4]
-                pdf = self._hair_pdf(si, p, wo, uniform)
+                pdf = shell._hair_pdf(si, p, wo, uniform)
                 hair &= pdf > 0.0
-                value = self._hair_value(ctx, si, p, wo, enabled, hair)
+                value = shell._hair_value(ctx, si, p, wo, enabled, hair)
                 weight = value / dr.select(hair, pdf, 1.0) * (alpha / dr.select(hair, a, 1.0))
                 return a, null_weight, hair, wo, glossy, pdf, weight
 
