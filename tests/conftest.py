@@ -59,7 +59,7 @@ def _collect_between_tests():
     registry after each test: a plugin stays in that registry while it lives, and Dr.Jit
     traces every registered BSDF into each later call on BSDFs. Objects in reference
     cycles (a View and its controls) otherwise lived on into the next tests: after
-    test_view's layer tests, test_fit's fits ran 4x slower. (Before the test, since
+    test_view's layer test, test_fit's fits ran 4.5x slower. (Before the test, since
     pytest lets go of a test's fixture values only after its teardown.)"""
     gc.collect()
     yield

@@ -803,8 +803,9 @@ def test_a_layered_scene_is_freed_after_a_gradient_through_it(variant_llvm_ad_rg
     coat are gone. Dr.Jit keeps a differentiable symbolic conditional's functions in the
     AD graph, which the coat's grad-enabled parameters keep alive: while the shell's
     branches held the shell, the two kept each other alive for good, past Python's
-    collector, and Dr.Jit traced them into every later call on BSDFs (test_fit's fits
-    ran 4x slower after this module)."""
+    collector, and Dr.Jit traced them into every later call on BSDFs (run before
+    test_view and test_fit, this module made test_fit's fits fail, and the process was
+    killed at 24 GB)."""
     d = cow_scene(16) if skin == 'mesh' else sphere_scene(coat(), res=16)
     d['integrator']['type'] = integrator
     scene = fakefur_mi.load_dict(d)
