@@ -1,21 +1,34 @@
 """Cost of fakefur against Mitsuba's built-in diffuse BSDF on the same scene.
 
 A sphere under a directional and an ambient (constant) light, 256x256, 64 spp,
-path integrator. Both scenes are loaded once and warmed up (kernels compiled),
-then rendered alternately; the script prints the median time of each and the
-ratio fakefur / diffuse.
+path integrator. Each configuration renders in a fresh process: Dr.Jit traces every
+BSDF that exists in the process into each call on BSDFs (a diffuse scene rendered
+beside a fakefur one pays for tracing fakefur's Python code too: +13-22 ms a render
+here, 5 % of it), and how it runs that call depends on how many exist. With the
+sphere's BSDF the only one, a fakefur sphere's render takes 1.8x as long as with a
+second BSDF in the process (unused: as a scene with a floor has one); Mitsuba's
+principled BSDF, 1.14x. So each BSDF is timed both ways: alone, and beside an unused
+``diffuse``. In each process a warm-up render (kernels compiled), then 3 renders,
+each between ``dr.sync_thread()`` calls; the configurations alternate, RUNS rounds.
+The script prints the median time of each and the ratios fakefur / diffuse.
 
     python benchmarks/overhead.py [--variant llvm_ad_rgb] [--runs 7] [--spp 64]
 """
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 
-import drjit as dr
-import mitsuba as mi
+from common import HERE, machine, sphere_scene
 
-from common import machine, sphere_scene
+CONFIGS = ('diffuse', 'fakefur', 'diffuse, beside another BSDF',
+           'fakefur, beside another BSDF')
+BSDFS = {'diffuse': {'type': 'diffuse', 'reflectance': {'type': 'rgb', 'value': [0.6, 0.3, 0.2]}},
+         'fakefur': {'type': 'fakefur', 'tangent': [1, 1, 3]}}
 
 
 def scene(bsdf, res, spp):
@@ -24,41 +37,59 @@ def scene(bsdf, res, spp):
         'sky': {'type': 'constant', 'radiance': 0.3}})
 
 
+def child(args):
+    """Load one BSDF's scene, render once to compile, then 3 times: print the median."""
+    import drjit as dr
+    import mitsuba as mi
+    mi.set_variant(args.variant)
+    import fakefur_mi  # noqa: F401  (registers fakefur)
+    name, _, beside = args.child.partition(', ')
+    other = mi.load_dict({'type': 'diffuse'}) if beside else None  # noqa: F841 (kept)
+    s = mi.load_dict(scene(BSDFS[name], args.res, args.spp))
+    dr.eval(mi.render(s, seed=0))
+    times = []
+    for k in range(3):
+        dr.sync_thread()
+        t0 = time.perf_counter()
+        dr.eval(mi.render(s, seed=args.round * 3 + k + 1))
+        dr.sync_thread()
+        times.append(time.perf_counter() - t0)
+    print(json.dumps({'time': statistics.median(times), 'machine': machine()}))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--variant', default='llvm_ad_rgb')
     ap.add_argument('--runs', type=int, default=7)
     ap.add_argument('--spp', type=int, default=64)
     ap.add_argument('--res', type=int, default=256)
+    ap.add_argument('--child', choices=CONFIGS, help=argparse.SUPPRESS)
+    ap.add_argument('--round', type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    mi.set_variant(args.variant)
-    import fakefur_mi  # noqa: F401  (registers fakefur)
-
-    scenes = {
-        'diffuse': mi.load_dict(scene({'type': 'diffuse',
-                                       'reflectance': {'type': 'rgb', 'value': [0.6, 0.3, 0.2]}},
-                                      args.res, args.spp)),
-        'fakefur': mi.load_dict(scene({'type': 'fakefur', 'tangent': [1, 1, 3]},
-                                      args.res, args.spp)),
-    }
-    times = {k: [] for k in scenes}
-    for k, s in scenes.items():  # warm-up: compile and cache the kernels
-        dr.eval(mi.render(s, seed=0))
+    for name in ('runs', 'spp', 'res'):
+        if getattr(args, name) < 1:
+            ap.error(f'--{name} must be at least 1, got {getattr(args, name)}')
+    if args.child:
+        child(args)
+        return
+    times = {k: [] for k in CONFIGS}
     for run in range(args.runs):
-        for k, s in scenes.items():
-            dr.sync_thread()
-            t0 = time.perf_counter()
-            img = mi.render(s, seed=run + 1)
-            dr.eval(img)
-            dr.sync_thread()
-            times[k].append(time.perf_counter() - t0)
+        for k in CONFIGS:
+            out = subprocess.run([sys.executable, os.path.join(HERE, 'overhead.py'),
+                                  '--variant', args.variant, '--spp', str(args.spp),
+                                  '--res', str(args.res), '--child', k, '--round', str(run)],
+                                 check=True, capture_output=True, text=True).stdout
+            got = json.loads(out.strip().splitlines()[-1])
+            times[k].append(got['time'])
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f'machine: {machine()}; {args.res}x{args.res}, {args.spp} spp, {args.runs} '
-          'alternating runs')
-    for k in scenes:
-        print(f'{k:8s} median {med[k] * 1000:8.1f} ms  (min {min(times[k]) * 1000:.1f}, '
+    print(f'machine: {got["machine"]}; {args.res}x{args.res}, {args.spp} spp, {args.runs} '
+          'alternating rounds, each BSDF in a fresh process (median of 3 renders)')
+    for k in CONFIGS:
+        print(f'{k:29s} median {med[k] * 1000:8.1f} ms  (min {min(times[k]) * 1000:.1f}, '
               f'max {max(times[k]) * 1000:.1f})')
-    print(f'ratio fakefur / diffuse: {med["fakefur"] / med["diffuse"]:.3f}')
+    print(f'ratio fakefur / diffuse, each alone: {med["fakefur"] / med["diffuse"]:.3f}')
+    print('ratio fakefur / diffuse, each beside another BSDF: '
+          f'{med[CONFIGS[3]] / med[CONFIGS[2]]:.3f}')
 
 
 if __name__ == '__main__':
