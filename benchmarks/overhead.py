@@ -4,11 +4,12 @@ A sphere under a directional and an ambient (constant) light, 256x256, 64 spp,
 path integrator. Each configuration renders in a fresh process: Dr.Jit traces every
 BSDF that exists in the process into each call on BSDFs (a diffuse scene rendered
 beside a fakefur one pays for tracing fakefur's Python code too: +13-22 ms a render
-here, 5 % of it), and how it runs that call depends on how many exist. With the
-sphere's BSDF the only one, a fakefur sphere's render takes 1.8x as long as with a
-second BSDF in the process (unused: as a scene with a floor has one); Mitsuba's
-principled BSDF, 1.14x. So each BSDF is timed both ways: alone, and beside an unused
-``diffuse``. In each process a warm-up render (kernels compiled), then 3 renders,
+here, 5 % of it), and how it runs that call depends on how many exist: with one, a
+direct call that runs for every packet of lanes (a fakefur sphere alone in its process
+took 1.8x the time it took beside a second, unused BSDF; Mitsuba's principled BSDF,
+1.14x), which is why the coat keeps a ``null`` BSDF alive itself
+(fakefur_mi.bsdfs.fakefur.keep_a_second_bsdf). So each BSDF is timed both ways: alone,
+and beside an unused ``diffuse`` (as a scene with a floor has one). In each process a warm-up render (kernels compiled), then 3 renders,
 each between ``dr.sync_thread()`` calls; the configurations alternate, RUNS rounds.
 The script prints the median time of each and the ratios fakefur / diffuse.
 

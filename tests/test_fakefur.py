@@ -3,6 +3,7 @@ parameters, loading and errors."""
 
 import math
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -599,6 +600,34 @@ def run_python(code):
     env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
     return subprocess.run([sys.executable, '-c', textwrap.dedent(code)], env=env,
                           capture_output=True, text=True, timeout=300)
+
+
+def test_a_coat_alone_in_its_process_is_called_as_one_of_two_bsdfs():
+    """Where a process has a single BSDF, Dr.Jit compiles the call on BSDFs as a direct
+    call (inlined into the integrator's loop, run for every packet: a fakefur sphere
+    alone in its process took 1.8x the render time, benchmarks/overhead.py); the coat
+    keeps a second BSDF alive, so that a scene whose only BSDF it is gets Dr.Jit's loop
+    over the instances that a packet's lanes hold. Read from Dr.Jit's own log of a
+    fresh process (in this one, other tests' BSDFs may be alive), which it prints on stdout."""
+    if fakefur_mi.llvm_problem():
+        pytest.skip(fakefur_mi.llvm_problem())
+    r = run_python("""
+        import drjit as dr
+        import mitsuba as mi
+        mi.set_variant('llvm_ad_rgb')
+        import fakefur_mi
+        scene = mi.load_dict({'type': 'scene', 'integrator': {'type': 'path'},
+                              'sensor': {'type': 'perspective', 'film': {
+                                  'type': 'hdrfilm', 'width': 8, 'height': 8}},
+                              'ball': {'type': 'sphere', 'center': [0, 0, 4],
+                                       'bsdf': {'type': 'fakefur'}},
+                              'sky': {'type': 'constant'}})
+        dr.set_log_level(dr.LogLevel.InfoSym)
+        dr.eval(mi.render(scene, spp=1))
+    """)
+    assert r.returncode == 0, r.stderr
+    calls = re.findall(r'call \("BSDF::[a-z_]+\(\)"\) with (\d+) instance', r.stdout)
+    assert calls and all(int(n) == 2 for n in calls), calls
 
 
 def test_import_before_variant_then_switch():

@@ -287,6 +287,23 @@ def vector_param(mi, props, name, default):
     return dr.opaque(mi.Vector3f, comps), None
 
 
+_SECOND_BSDF = {}  # variant -> a null BSDF kept alive (keep_a_second_bsdf)
+
+
+def keep_a_second_bsdf(mi):
+    """Keep one more BSDF alive in the process, in JIT variants: a ``null`` BSDF, never
+    on a shape. Where a process has a single BSDF, Dr.Jit compiles the call on BSDFs as
+    a direct call that LLVM inlines into the integrator's loop and that runs for every
+    packet of lanes; with two or more it is a loop over the instances that a packet's
+    lanes hold, which skips the packets that hold none. With the coat's large kernel
+    the first cost a fakefur sphere alone in its process 1.8x the render time of the
+    second (kernel time, benchmarks/overhead.py; Mitsuba's principled, 1.14x). The
+    null BSDF's own call is never made: no lane holds it."""
+    variant = mi.variant()
+    if variant not in _SECOND_BSDF:
+        _SECOND_BSDF[variant] = mi.load_dict({'type': 'null'})
+
+
 def inactive(active):
     """True where a scalar variant's lane is masked off (a Python bool), as Mitsuba's
     C++ BSDFs return at once for ``dr::none_or<false>(active)``: the interaction may
@@ -355,6 +372,8 @@ def make_fakefur_class(mi):
             check_hair_count(float(n))
             # scalar variants: Mitsuba's traversal takes Dr.Jit arrays only, not floats
             self.m_scalar = mi.Float is float
+            if not self.m_scalar:
+                keep_a_second_bsdf(mi)
             self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
                                  else dr.opaque(mi.Float, float(n)))
 
