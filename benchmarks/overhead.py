@@ -9,9 +9,10 @@ direct call that runs for every packet of lanes (a fakefur sphere alone in its p
 took 1.8x the time it took beside a second, unused BSDF; Mitsuba's principled BSDF,
 1.14x), which is why the coat keeps a ``null`` BSDF alive itself
 (fakefur_mi.bsdfs.fakefur.keep_a_second_bsdf). So each BSDF is timed both ways: alone,
-and beside an unused ``diffuse`` (as a scene with a floor has one). In each process a warm-up render (kernels compiled), then 3 renders,
-each between ``dr.sync_thread()`` calls; the configurations alternate, RUNS rounds.
-The script prints the median time of each and the ratios fakefur / diffuse.
+and beside an unused ``diffuse`` (as a scene with a floor has one). In each process a
+warm-up render (kernels compiled), then 3 renders, each between ``dr.sync_thread()``
+calls; the configurations alternate, RUNS rounds. The script prints the median time
+of each and the ratios fakefur / diffuse.
 
     python benchmarks/overhead.py [--variant llvm_ad_rgb] [--runs 7] [--spp 64]
 """
@@ -28,7 +29,8 @@ from common import HERE, machine, sphere_scene
 
 CONFIGS = ('diffuse', 'fakefur', 'diffuse, beside another BSDF',
            'fakefur, beside another BSDF')
-BSDFS = {'diffuse': {'type': 'diffuse', 'reflectance': {'type': 'rgb', 'value': [0.6, 0.3, 0.2]}},
+BSDFS = {'diffuse': {'type': 'diffuse',
+                     'reflectance': {'type': 'rgb', 'value': [0.6, 0.3, 0.2]}},
          'fakefur': {'type': 'fakefur', 'tangent': [1, 1, 3]}}
 
 
