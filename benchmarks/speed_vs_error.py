@@ -18,6 +18,15 @@ converged error over the object, away from the silhouette and in the silhouette
 band (the pixels from a layer height outside the skin's outline to a layer height
 inside it), render time, and strand memory.
 
+Render times come from fresh processes, one a method (``--child``): Dr.Jit traces
+every plugin alive in a process into each render's call on BSDFs, and how it runs
+that call depends on how many BSDFs exist, so a process that holds all five scenes
+renders each of them at a cost that is not its own (it pulls the ratios towards 1).
+In each child, at each sample count, a warm-up render and the median of 3 timed
+ones (between ``dr.sync_thread()`` calls: the LLVM backend runs kernels
+asynchronously); the methods alternate, ROUNDS rounds, and each time is the median
+over them. The images whose errors are measured come from the main process.
+
 Two sweeps on the sphere (converged images both sides) show where fake fur stops
 being a stand-in: the coat's density (D A_h) and the camera distance (hairs per
 pixel), with curved skin, the layer and the hybrid beside fake fur; the distance sweep also
@@ -28,12 +37,15 @@ Writes benchmarks/results/speed_vs_error.md and .png, sweeps.md and .png, and
 outline.png (strands, fake fur, curved skin, with the layer, hybrid).
 
     .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--variant llvm_ad_rgb]
+        [--rounds 3]
 """
 
 import argparse
+import json
 import math
 import os
 import platform
+import subprocess
 import sys
 import time
 
@@ -247,9 +259,74 @@ def time_to_reach(times, errs, target):
 
 
 METHODS = ('fake fur', 'curved skin', 'curved + layer', 'hybrid')
+TIMED = METHODS + ('strands',)
+EQUAL_SPP = 64  # the sample count of the equal-spp time column
+ROUNDS = 3
 
 
-def run_case(mi, case, spps, ref_spp, workdir, repeats):
+def make_case(mi, name):
+    """The single-scattering case ``name`` ('sphere' or 'dachshund') of the main run."""
+    return single(sphere_case(mi, 41700.0) if name == 'sphere' else dachshund_case(mi))
+
+
+def method_scene(mi, case, method, workdir):
+    """The loaded scene of ``method`` (one of TIMED) for ``case``."""
+    import fakefur_mi
+    if method == 'fake fur':
+        return mi.load_dict(case['scene'])
+    if method == 'curved skin':
+        return fakefur_mi.load_dict(curved_scene(case))
+    if method == 'curved + layer':
+        return fakefur_mi.load_dict(layer_scene(case))
+    if method == 'hybrid':
+        return hybrid(mi, case, workdir)[0]
+    return mi.load_dict(grow(mi, case, workdir)[1])
+
+
+def child(name, method, workdir, spps, variant):
+    """Time ``method``'s renders of case ``name`` alone in this process: at each of
+    ``spps``, a warm-up render, then the median of 3; print {spp: seconds} as JSON."""
+    import drjit as dr
+    from fakefur_mi.scene import set_variant
+    set_variant(variant)
+    import mitsuba as mi
+    scene = method_scene(mi, make_case(mi, name), method, workdir)
+    out = {}
+    for spp in spps:
+        dr.eval(mi.render(scene, spp=spp, seed=0))  # compile
+        times = []
+        for k in range(3):
+            dr.sync_thread()
+            t0 = time.perf_counter()
+            dr.eval(mi.render(scene, spp=spp, seed=1 + k))
+            dr.sync_thread()
+            times.append(time.perf_counter() - t0)
+        out[str(spp)] = sorted(times)[1]
+    print(json.dumps(out))
+
+
+def method_times(name, spps, workdir, variant, rounds):
+    """{method: {spp: seconds}} for case ``name``: each method timed in a fresh process
+    (child), the methods alternating, the median over ``rounds`` rounds. The hybrid only
+    at EQUAL_SPP (it has no error curve)."""
+    counts = {m: [EQUAL_SPP] if m == 'hybrid' else list(spps) for m in TIMED}
+    got = {m: {n: [] for n in counts[m]} for m in TIMED}
+    for _ in range(rounds):
+        for m in TIMED:
+            sub = os.path.join(workdir, 'child')
+            os.makedirs(sub, exist_ok=True)
+            cmd = [sys.executable, os.path.abspath(__file__), '--child', name, m, sub,
+                   '--spps', *map(str, counts[m])]
+            if variant:
+                cmd += ['--variant', variant]
+            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+            times = json.loads(out.strip().splitlines()[-1])
+            for n in counts[m]:
+                got[m][n].append(times[str(n)])
+    return {m: {n: float(np.median(v)) for n, v in got[m].items()} for m in TIMED}
+
+
+def run_case(mi, case, spps, ref_spp, workdir, variant, rounds):
     import fakefur_mi
     scene_fake = mi.load_dict(case['scene'])
     scene_curved = fakefur_mi.load_dict(curved_scene(case))
@@ -267,14 +344,14 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
     for s in (scene_fake, scene_curved, scene_layer, scene_real, scene_hybrid):  # compile
         timed_render(mi, s, 1, 0)
     ref, ref_s = timed_render(mi, scene_real, ref_spp, 10 ** 6)
+    times = method_times(case['name'], spps, workdir, variant, rounds)
     rows = []
     for method, scene in (('fake fur', scene_fake), ('curved skin', scene_curved),
                           ('curved + layer', scene_layer), ('strands', scene_real)):
         for spp in spps:
-            runs = [timed_render(mi, scene, spp, 1000 * spp + k) for k in range(repeats)]
-            t = float(np.median([r[1] for r in runs]))
-            e = errors(runs[0][0], ref, mask)
-            rows.append(dict(method=method, spp=spp, time=t, **e))
+            img, _ = timed_render(mi, scene, spp, 1000 * spp)
+            rows.append(dict(method=method, spp=spp, time=times[method][spp],
+                             **errors(img, ref, mask)))
     inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
     conv_spp = max(spps) * 4
     floors, images = {}, {'reference': ref}
@@ -292,13 +369,6 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
     floors['strands, another seed'] = dict(all=errors(other, ref, mask),
                                            inner=errors(other, ref, inner),
                                            band=errors(other, ref, band))
-    # render time at equal spp (64), medians of alternating renders
-    times = {m: [] for m in METHODS + ('strands',)}
-    for k in range(repeats + 2):
-        for m, scene in (('fake fur', scene_fake), ('curved skin', scene_curved),
-                         ('curved + layer', scene_layer), ('hybrid', scene_hybrid),
-                         ('strands', scene_real)):
-            times[m].append(timed_render(mi, scene, 64, 77 + k)[1])
     shell = next(s for s in scene_layer.shapes() if s.id().endswith('_shell'))
     shell_bytes = (shell.vertex_count() * 4 * (3 + 3 + 2 + 1) + shell.face_count() * 12
                    if shell.is_mesh() else 0)
@@ -309,8 +379,8 @@ def run_case(mi, case, spps, ref_spp, workdir, repeats):
                 floors=floors, mask_px=int(mask.sum()), inner_px=int(inner.sum()),
                 band_px=int(band.sum()), band_k=band_px, kept=len(kept),
                 strand_bytes=len(st) * STRAND_BYTES, hybrid_bytes=len(kept) * STRAND_BYTES,
-                shell_bytes=shell_bytes,
-                times={m: float(np.median(v)) for m, v in times.items()})
+                shell_bytes=shell_bytes, rounds=rounds,
+                times={m: times[m][EQUAL_SPP] for m in TIMED})
     fake = [r for r in rows if r['method'] == 'fake fur']
     real = [r for r in rows if r['method'] == 'strands']
     summary = {}
@@ -518,6 +588,9 @@ def report(results, machine, path):
                   f'{info["load_s"]:.1f} s. Reference: strands at {info["ref_spp"]} spp, '
                   f'{info["ref_s"]:.1f} s. Errors over {info["mask_px"]:,} pixels of the '
                   f'object.', '',
+                  f'Times: each method in a fresh process (median of 3 renders after a '
+                  f'warm-up), the methods alternating, medians of {info["rounds"]} rounds.',
+                  '',
                   '| method | spp | time [s] | rel. MSE | mean CIEDE2000 | mean FLIP |',
                   '|---|---:|---:|---:|---:|---:|']
         for r in rows:
@@ -539,11 +612,11 @@ def report(results, machine, path):
                   f'over the object ({info["mask_px"]:,} px, the layer\'s outline included), '
                   f'away from the silhouette ({info["inner_px"]:,} px) and in the silhouette '
                   f'band ({info["band_px"]:,} px: a layer height, {info["band_k"]} px, '
-                  'either side of the skin\'s outline); render time at 64 spp (medians of '
-                  f'{len(t)} alternating renders, one process); strand geometry. The last '
+                  f'either side of the skin\'s outline); render time at {EQUAL_SPP} spp (as above, '
+                  'each method in a fresh process); strand geometry. The last '
                   'row is a coat of strands grown with another seed against the reference: '
                   'its geometry\'s own texture, a floor for any smooth model.', '',
-                  '| method | CIEDE2000 | interior | silhouette band | time @64 spp | '
+                  f'| method | CIEDE2000 | interior | silhouette band | time @{EQUAL_SPP} spp | '
                   'vs fake fur | strand geometry |',
                   '|---|---:|---:|---:|---:|---:|---:|']
         mem = {'fake fur': 0, 'curved skin': 0, 'curved + layer': info['shell_bytes'],
@@ -570,7 +643,16 @@ def main():
     ap.add_argument('--variant', default=None)
     ap.add_argument('--quick', action='store_true', help='smaller, for a smoke run')
     ap.add_argument('--sweeps-only', action='store_true', help='only the two sweeps')
+    ap.add_argument('--rounds', type=int, default=ROUNDS,
+                    help=f'rounds of fresh processes for the render times (default {ROUNDS})')
+    ap.add_argument('--child', nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument('--spps', type=int, nargs='+', help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error(f'--rounds must be at least 1, got {args.rounds}')
+    if args.child:
+        child(*args.child, args.spps, args.variant)
+        return
     import mitsuba as mi
     from fakefur_mi.images import tonemap, write_png
     from fakefur_mi.scene import set_variant
@@ -582,12 +664,12 @@ def main():
                f'Mitsuba {mi.__version__} {variant}')
     with scratch('strands') as workdir:
         if not args.sweeps_only:
-            cases = {'sphere': single(sphere_case(mi, 41700.0)),
-                     'dachshund': single(dachshund_case(mi))}
+            cases = {name: make_case(mi, name) for name in ('sphere', 'dachshund')}
             results = {}
             for name, case in cases.items():
                 print(f'{name}: ...', file=sys.stderr)
-                results[name] = run_case(mi, case, spps, ref_spp, workdir, repeats=3)
+                results[name] = run_case(mi, case, spps, ref_spp, workdir, variant,
+                                         args.rounds)
                 imgs = results[name][3]
                 write_png(os.path.join(OUT, f'{name}_reference.png'), tonemap(imgs['reference']))
                 write_png(os.path.join(OUT, f'{name}_fake.png'), tonemap(imgs['fake fur']))
