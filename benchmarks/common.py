@@ -61,6 +61,29 @@ def write_report(name, lines):
     print('\n'.join(lines))
 
 
+def render_times(mi, scene, counts, repeats=3):
+    """{spp: seconds} for ``scene``: at each sample count of ``counts``, a warm-up render
+    (the kernels compiled), then the median of ``repeats`` renders, each between
+    ``dr.sync_thread()`` calls (the LLVM backend runs kernels asynchronously). Meant for
+    a fresh process that holds this scene alone: Dr.Jit traces every plugin alive in a
+    process into each render's call on BSDFs."""
+    import statistics
+    import time
+    import drjit as dr
+    out = {}
+    for spp in counts:
+        dr.eval(mi.render(scene, spp=spp, seed=0))
+        times = []
+        for k in range(repeats):
+            dr.sync_thread()
+            t0 = time.perf_counter()
+            dr.eval(mi.render(scene, spp=spp, seed=1 + k))
+            dr.sync_thread()
+            times.append(time.perf_counter() - t0)
+        out[spp] = statistics.median(times)
+    return out
+
+
 def machine():
     """One line naming the machine and the variant that the figures come from."""
     import drjit as dr

@@ -33,7 +33,7 @@ import statistics
 import subprocess
 import sys
 
-from common import HERE, machine, set_up, write_report
+from common import HERE, machine, render_times, set_up, write_report
 
 CONFIGS = ('fake fur, path', 'fake fur, volpath', 'bare shell, volpath',
            'fake fur + layer, volpath')
@@ -79,8 +79,6 @@ def dachshund_dict(mi, setup, integrator, shell):
 def child(config, setup, counts):
     """At each sample count, render once to compile, then time 3 renders; print the
     median seconds per count as JSON."""
-    import time
-    import drjit as dr
     mi = set_up('llvm_ad_rgb')
     import fakefur_mi
     d = dachshund_dict(mi, setup, 'volpath' if 'volpath' in config else None,
@@ -88,20 +86,7 @@ def child(config, setup, counts):
     if 'bare shell' in config:
         bare_shell(fakefur_mi.registry.fakefur_class('fakefur_shell'))
     scene = fakefur_mi.load_dict(d)
-    out = {}
-    for spp in counts:
-        img = mi.render(scene, spp=spp, seed=1)
-        dr.eval(img)
-        times = []
-        for k in range(3):  # Dr.Jit's LLVM kernels run asynchronously: sync around each
-            dr.sync_thread()
-            t0 = time.perf_counter()
-            img = mi.render(scene, spp=spp, seed=2 + k)
-            dr.eval(img)
-            dr.sync_thread()
-            times.append(time.perf_counter() - t0)
-        out[str(spp)] = sorted(times)[1]
-    print(json.dumps(out))
+    print(json.dumps({str(n): t for n, t in render_times(mi, scene, counts).items()}))
 
 
 def main():

@@ -15,27 +15,32 @@ coat's parameters. Three references per case:
 
 For each: converged fake fur (256 spp) against the converged reference, mean CIEDE2000
 and relative MSE over the object and away from its silhouette (eroded by 3 pixels);
-the error of strands at 64 spp and the time fake fur needs to reach it (medians of 3
-renders), as a ratio; the time each needs at equal error at fake fur's floor; and the
-bytes of strand geometry (fake fur adds none). Against the fibre strands, also the fur
-layer (the coat's ``shell``, over curved skin, the layer's hair with its multiple
-scattering) beside fake fur and curved skin alone: converged floors over the object
-with the layer's outline, the interior and the silhouette band (speed_vs_error.py's),
-and the band's mean luminance against the strands'. Writes
-benchmarks/results/multibounce.md and .png (per case: single-scattering strands, fibre
-strands, fake fur, fake fur with the layer, Mitsuba-hair strands).
+the error of strands at 64 spp and the time fake fur needs to reach it, as a ratio;
+the time each needs at equal error at fake fur's floor; and the bytes of strand
+geometry (fake fur adds none). Render times come from fresh processes, one a scene
+(``--child``, common.render_times: a warm-up render and the median of 3 at each sample
+count), alternating, medians of ROUNDS rounds: a process that holds both scenes traces
+each one's plugins into the other's renders. The images come from the main process.
+Against the fibre strands, also the fur layer (the coat's ``shell``, over curved skin,
+the layer's hair with its multiple scattering) beside fake fur and curved skin alone:
+converged floors over the object with the layer's outline, the interior and the
+silhouette band (speed_vs_error.py's), and the band's mean luminance against the
+strands'. Writes benchmarks/results/multibounce.md and .png (per case:
+single-scattering strands, fibre strands, fake fur, fake fur with the layer,
+Mitsuba-hair strands).
 
-    .venv/bin/python benchmarks/multibounce.py [--quick]
+    .venv/bin/python benchmarks/multibounce.py [--quick] [--rounds 3]
 """
 
 import argparse
+import json
 import os
-import statistics
+import subprocess
 import sys
 
 import numpy as np
 
-from common import RESULTS, machine, save_report, set_up
+from common import HERE, RESULTS, machine, render_times, save_report, set_up
 from speed_vs_error import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
                             shape_mask, silhouette_band, sphere_case, time_to_reach,
                             timed_render)
@@ -48,6 +53,7 @@ LEGEND = ('columns: strands, single scattering | strands, fibre hair, multi-boun
 FIBRE = 'multi-bounce, fibre strands'
 FAKE_SPP = (1, 2, 4, 8, 16, 32, 64, 128)
 STRAND_SPP = (1, 2, 4, 8, 16, 32, 64)
+ROUNDS = 3
 
 
 def cases(mi, quick):
@@ -96,30 +102,69 @@ def configs(case, curve, tangents):
     return out
 
 
-def median_render(mi, scene, spp, seed, repeats=3):
-    runs = [timed_render(mi, scene, spp, seed + k) for k in range(repeats)]
-    return runs[0][0], statistics.median(r[1] for r in runs)
+def child(index, config, method, workdir, quick):
+    """Time the renders of ``method`` ('fake' or 'strands') in configuration ``config``
+    (an index of configs) of case ``index`` (of cases) alone in this process; print
+    {spp: seconds} as JSON."""
+    mi = set_up('llvm_ad_rgb')
+    case = cases(mi, quick)[index]
+    if method == 'strands':
+        _, curve, tangents = grow_once(mi, case, workdir)
+    else:  # the strands' files are not read
+        curve = tangents = os.path.join(workdir, 'unused')
+    _, fake, strands = configs(case, curve, tangents)[config]
+    scene = mi.load_dict(fake if method == 'fake' else strands)
+    counts = FAKE_SPP if method == 'fake' else STRAND_SPP
+    print(json.dumps({str(n): t for n, t in render_times(mi, scene, counts).items()}))
 
 
-def run(mi, case, ref_spp, workdir):
+def series_times(index, quick, rounds):
+    """{(config, method): {spp: seconds}} for case ``index``: each scene timed in a fresh
+    process (child), alternating, the median over ``rounds`` rounds. The two multi-bounce
+    configurations share fake fur's scene, timed once."""
+    jobs = [(0, 'fake'), (0, 'strands'), (1, 'fake'), (1, 'strands'), (2, 'strands')]
+    got = {job: {} for job in jobs}
+    workdir = os.path.join(RESULTS, 'multibounce_child')
+    os.makedirs(workdir, exist_ok=True)
+    try:
+        for _ in range(rounds):
+            for config, method in jobs:
+                cmd = [sys.executable, os.path.join(HERE, 'multibounce.py'), '--child',
+                       str(index), str(config), method, workdir] + (['--quick'] if quick
+                                                                    else [])
+                out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+                for n, t in json.loads(out.strip().splitlines()[-1]).items():
+                    got[(config, method)].setdefault(int(n), []).append(t)
+    finally:
+        for f in os.listdir(workdir):
+            os.remove(os.path.join(workdir, f))
+        os.rmdir(workdir)
+    times = {job: {n: float(np.median(v)) for n, v in t.items()} for job, t in got.items()}
+    times[(2, 'fake')] = times[(1, 'fake')]
+    return times
+
+
+def run(mi, case, index, quick, rounds, ref_spp, workdir):
     st, curve, tangents = grow_once(mi, case, workdir)
     mask = object_mask(mi, case['scene'], case['key'])
     inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
     strand_bytes = len(st) * (2 * 4 * 4 + 3 * 4)  # two control points (x, y, z, r), T
+    times = series_times(index, quick, rounds)
     rows = []
-    for label, fake_dict, strand_dict in configs(case, curve, tangents):
+    for config, (label, fake_dict, strand_dict) in enumerate(configs(case, curve, tangents)):
         fake, real = mi.load_dict(fake_dict), mi.load_dict(strand_dict)
         for s in (fake, real):
             timed_render(mi, s, 1, 0)  # compile
         ref, ref_s = timed_render(mi, real, ref_spp, 10 ** 6)
         conv, _ = timed_render(mi, fake, 256, 7)
         floor, floor_in = errors(conv, ref, mask), errors(conv, ref, inner)
-        # error against time, both sides: medians of 3 renders per spp
+        # error against time, both sides: the times from fresh processes (series_times)
         series = {}
         for method, scene, spps in (('fake', fake, FAKE_SPP), ('strands', real, STRAND_SPP)):
             series[method] = []
             for spp in spps:
-                img, t = median_render(mi, scene, spp, 100 * spp)
+                img, _ = timed_render(mi, scene, spp, 100 * spp)
+                t = times[(config, method)][spp]
                 series[method].append((spp, t, errors(img, ref, mask)['ciede2000'],
                                        errors(img, ref, inner)['ciede2000']))
         t64, e64, e64_in = series['strands'][-1][1:]
@@ -142,7 +187,7 @@ def run(mi, case, ref_spp, workdir):
         print(f'{case["name"]}: {label}: floor {floor["ciede2000"]:.2f} '
               f'(inner {floor_in["ciede2000"]:.2f}), strands@64 {e64:.2f}', file=sys.stderr)
     return dict(name=case['name'], strands=len(st), bytes=strand_bytes,
-                mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows,
+                mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows, rounds=rounds,
                 layer=layer_floors(mi, case, next(r for r in rows if r['config'] == FIBRE)))
 
 
@@ -182,7 +227,9 @@ def report(results, ref_spp, path):
              f'{ref_spp} spp; fake fur converged at 256 spp. Multi-bounce: `path` to depth '
              f'{DEPTH}, Russian roulette from {RR_DEPTH}. Equal quality: the strands\' mean '
              'CIEDE2000 at 64 spp (against their reference), and the time fake fur needs to '
-             'reach it (the first spp of 1, 2, 4, ... 128 that does; medians of 3 renders).',
+             'reach it (the first spp of 1, 2, 4, ... 128 that does). Render times: each scene '
+             'in a fresh process (the median of 3 renders after a warm-up), alternating, '
+             f'medians of {results[0]["rounds"]} rounds.',
              '',
              '| case | reference | floor CIEDE2000 (interior) | floor rel. MSE | '
              'strands @64 spp, time | CIEDE2000 @64 spp (interior) | fake fur reaches it '
@@ -247,7 +294,16 @@ def report(results, ref_spp, path):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--quick', action='store_true', help='smaller, for a smoke run')
+    ap.add_argument('--rounds', type=int, default=ROUNDS,
+                    help=f'rounds of fresh processes for the render times (default {ROUNDS})')
+    ap.add_argument('--child', nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error(f'--rounds must be at least 1, got {args.rounds}')
+    if args.child:
+        index, config, method, workdir = args.child
+        child(int(index), int(config), method, workdir, args.quick)
+        return
     mi = set_up('llvm_ad_rgb')
     from fakefur_mi.images import hstack, label_image, tonemap, write_png
     ref_spp = 128 if args.quick else 512
@@ -255,8 +311,8 @@ def main():
     os.makedirs(workdir, exist_ok=True)
     results = []
     try:
-        for case in cases(mi, args.quick):
-            results.append(run(mi, case, ref_spp, workdir))
+        for index, case in enumerate(cases(mi, args.quick)):
+            results.append(run(mi, case, index, args.quick, args.rounds, ref_spp, workdir))
     finally:
         for f in os.listdir(workdir):
             os.remove(os.path.join(workdir, f))

@@ -51,7 +51,7 @@ import time
 
 import numpy as np
 
-from common import save_report, scratch, sphere_scene
+from common import render_times, save_report, scratch, sphere_scene
 from fakefur_mi.layer import own_key
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -286,23 +286,11 @@ def method_scene(mi, case, method, workdir):
 def child(name, method, workdir, spps, variant):
     """Time ``method``'s renders of case ``name`` alone in this process: at each of
     ``spps``, a warm-up render, then the median of 3; print {spp: seconds} as JSON."""
-    import drjit as dr
     from fakefur_mi.scene import set_variant
     set_variant(variant)
     import mitsuba as mi
     scene = method_scene(mi, make_case(mi, name), method, workdir)
-    out = {}
-    for spp in spps:
-        dr.eval(mi.render(scene, spp=spp, seed=0))  # compile
-        times = []
-        for k in range(3):
-            dr.sync_thread()
-            t0 = time.perf_counter()
-            dr.eval(mi.render(scene, spp=spp, seed=1 + k))
-            dr.sync_thread()
-            times.append(time.perf_counter() - t0)
-        out[str(spp)] = sorted(times)[1]
-    print(json.dumps(out))
+    print(json.dumps({str(n): t for n, t in render_times(mi, scene, spps).items()}))
 
 
 def method_times(name, spps, workdir, variant, rounds):
