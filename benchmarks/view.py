@@ -1,6 +1,7 @@
 """How live ``fakefur view`` is, measured in a real page (headless Chromium).
 
-The Figure 4 scene at 320x160, ``llvm_ad_rgb``. The viewer runs as the command a
+The Figure 4 scene at 320x160 (or ``--scene``: the close-up, whose coat has the fur
+layer), ``llvm_ad_rgb``. The viewer runs as the command a
 user starts; Playwright drives Debian's Chromium as a user would (mouse on the
 slider, drag on the picture). Measured:
 
@@ -13,9 +14,13 @@ slider, drag on the picture). Measured:
 - orbit: frames on screen per second during a steady drag.
 
 Each is printed beside its target and as a ratio to the bare render of one
-320x160 1-spp frame in this process (the floor the viewer adds to).
+320x160 1-spp frame in this process (the floor the viewer adds to), rendered as the
+viewer renders it (a frozen function: ``fakefur_mi.viewer.frame_function``); the
+same frame traced by ``mi.render`` each time, as the viewer did before it froze its
+render, is printed beside it.
 
-    .venv/bin/python benchmarks/view.py [--changes N] [--drag-seconds S]
+    .venv/bin/python benchmarks/view.py [--scene scenes/dachshund_closeup.xml]
+        [--changes N] [--drag-seconds S]
 """
 
 import argparse
@@ -34,27 +39,33 @@ SCENE = os.path.join(ROOT, 'scenes', 'dachshund_fig4.xml')
 RES = (320, 160)
 
 
-def bare_frame_ms(mi, n=30):
-    from fakefur_mi.scene import set_resolution
+def bare_frame_ms(mi, path, frozen, n=30):
+    """The median time of a 320x160 1-spp frame of ``path`` with its numpy copy:
+    ``frozen``, as the viewer renders it, else traced by mi.render each time."""
     import drjit as dr
-    scene = mi.load_file(SCENE)
+    import fakefur_mi
+    from fakefur_mi.scene import set_resolution
+    from fakefur_mi.viewer import frame_function
+    scene = fakefur_mi.load_file(path)  # the fur layer grown where a coat has "shell"
     set_resolution(scene, RES)
+    render = frame_function(mi) if frozen else \
+        (lambda scene, seed: mi.render(scene, spp=1, seed=seed))
     times = []
     for i in range(n + 3):
         t = time.perf_counter()
-        img = mi.render(scene, spp=1, seed=i)
+        img = render(scene, i + 1)
         dr.eval(img)
         _ = img.numpy()
         times.append(1000 * (time.perf_counter() - t))
     return statistics.median(times[3:])
 
 
-def start(home=None, out=None):
+def start(scene, home=None, out=None):
     env = dict(os.environ, PYTHONPATH=ROOT)
     if home is not None:
         env['HOME'] = home  # Dr.Jit keeps its kernel cache in ~/.drjit
     t0 = time.time()
-    proc = subprocess.Popen([sys.executable, '-m', 'fakefur_mi.cli', 'view', SCENE,
+    proc = subprocess.Popen([sys.executable, '-m', 'fakefur_mi.cli', 'view', scene,
                              '--no-browser', '--res', f'{RES[0]}x{RES[1]}', '--spp', '100000',
                              '--variant', 'llvm_ad_rgb', '-o', out],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
@@ -63,8 +74,8 @@ def start(home=None, out=None):
     return proc, url, t0
 
 
-def first_frame_s(browser, home, out):
-    proc, url, t0 = start(home, out)
+def first_frame_s(browser, scene, home, out):
+    proc, url, t0 = start(scene, home, out)
     try:
         page = browser.new_page()
         page.goto(url)
@@ -84,9 +95,12 @@ def first_frame_s(browser, home, out):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--scene', default=SCENE, help='the scene (default: Figure 4)')
     ap.add_argument('--changes', type=int, default=30)
     ap.add_argument('--drag-seconds', type=float, default=4.0)
     args = ap.parse_args()
+    if not os.path.isfile(args.scene):
+        ap.error(f'--scene: no file "{args.scene}"')
     from playwright.sync_api import sync_playwright
     mi = set_up('llvm_ad_rgb')
     chromium = shutil.which('chromium')
@@ -94,11 +108,12 @@ def main():
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=['--no-sandbox'])
         cold_home = tempfile.mkdtemp(prefix='fakefur-view-home-')
-        cold = first_frame_s(browser, cold_home, out)
-        warm = statistics.median(first_frame_s(browser, cold_home, out) for _ in range(3))
+        cold = first_frame_s(browser, args.scene, cold_home, out)
+        warm = statistics.median(first_frame_s(browser, args.scene, cold_home, out)
+                                 for _ in range(3))
         shutil.rmtree(cold_home, ignore_errors=True)
 
-        proc, url, _ = start(out=out)
+        proc, url, _ = start(args.scene, out=out)
         try:
             context = browser.new_context(bypass_csp=True,
                                           viewport={'width': 1200, 'height': 800})
@@ -141,12 +156,14 @@ def main():
             proc.wait(timeout=30)
         browser.close()
     shutil.rmtree(out, ignore_errors=True)
-    bare = bare_frame_ms(mi)
+    bare = bare_frame_ms(mi, args.scene, frozen=True)
+    traced = bare_frame_ms(mi, args.scene, frozen=False)
     lat = sorted(latencies)
     med, p90 = statistics.median(lat), lat[int(0.9 * (len(lat) - 1))]
     print(machine())
-    print(f'Figure 4, {RES[0]}x{RES[1]}; bare 1-spp frame (mi.render + numpy, this process): '
-          f'{bare:.1f} ms (median of 30)')
+    print(f'{os.path.basename(args.scene)}, {RES[0]}x{RES[1]}; bare 1-spp frame (frozen, as the '
+          f'viewer renders it, + numpy, this process): {bare:.1f} ms (median of 30); traced '
+          f'by mi.render each time: {traced:.1f} ms ({traced / bare:.1f}x)')
     print('| measure | measured | target | / bare frame |')
     print('|---|---|---|---|')
     print(f'| first frame, empty kernel cache | {cold:.2f} s | < 5 s | {1000 * cold / bare:.0f}x |')

@@ -8,6 +8,13 @@ the element it edits when the look is saved. A saved look is the user's scene
 with the changed values in place: ``fakefur render`` renders it exactly as the
 viewer's scene renders.
 
+Frames are rendered by a frozen function (``dr.freeze``) in JIT variants: the first
+frame traces the render and records its kernels, later frames replay them with the
+parameters' current values, so a frame costs its kernels alone (the Python plugins
+are not traced again; on Figure 4 with the fur layer, 320x160, a 1-spp frame took
+0.25 s traced and 0.03 s frozen). What changes a kernel (a reload, the film's size)
+starts a new frozen function.
+
 Everything that touches Mitsuba runs on one thread (the viewer's render thread);
 :meth:`View.check` only reads the controls, so a server may call it anywhere.
 All problems are :class:`ViewError` with one line naming the control, its range
@@ -204,6 +211,7 @@ class View:
         check_film_memory(*self.res)
         set_resolution(scene, self.res)
         self.scene = scene
+        self._frozen = None  # the frozen render: a new scene records anew
         self.params = mi.traverse(scene)
         self.sensor_id = scene.sensors()[0].id()
         self._build_controls()
@@ -268,7 +276,7 @@ class View:
                     return [f32(x) for x in c]
 
                 def push(v, key=key):
-                    p[key] = mi.Color3f(*v)
+                    p[key] = _opaque(mi.Color3f(*v))
 
                 write = write_prop(lambda v, name=name: ET.Element(
                     'rgb', name=name, value=xmlscene.numbers(v)))
@@ -302,7 +310,7 @@ class View:
             return v
 
         def push_count(v):
-            p[hkey] = mi.Float(v)
+            p[hkey] = _opaque(mi.Float(v))
 
         self._add(Control(f'{prefix}.hair_count', 'hair_count', group, 'int', n, 0,
                           max(MAX_HAIR_COUNT, n), doc='n, hairs a ray meets at most '
@@ -324,7 +332,7 @@ class View:
                 return [f32(x) for x in c]
 
             def push_tangent(v):
-                p[tkey] = mi.Vector3f(*v)
+                p[tkey] = _opaque(mi.Vector3f(*v))
 
             self._add(Control(f'{prefix}.tangent', 'tangent', group, 'vector', t, -1.0, 1.0,
                               doc='T, the hair direction', check=check_tangent,
@@ -383,7 +391,7 @@ class View:
             return f32(value)
 
         def push(value):
-            p[key] = mi.Float(value)
+            p[key] = _opaque(mi.Float(value))
 
         self._add(Control(cid, name, group, kind, v, lo, hi, doc=doc, check=check, push=push,
                           write=write_prop(lambda value: ET.Element(
@@ -410,7 +418,7 @@ class View:
                     return f32(v)
 
                 def push(v, key=key, chroma=chroma):
-                    p[key] = mi.Color3f(*[f32(c * v) for c in chroma])
+                    p[key] = _opaque(mi.Color3f(*[f32(c * v) for c in chroma]))
 
                 def write(tree, v, prop=prop, chroma=chroma):
                     el = xmlscene.by_id(tree, ident)
@@ -536,6 +544,7 @@ class View:
         if res != self.res:
             self.res = res
             set_resolution(self.scene, res)
+            self._frozen = None  # the film's size is in the kernels
             self.controls['render.width'].value, self.controls['render.height'].value = res
         if not reload:
             self.params.update()
@@ -613,7 +622,9 @@ class View:
     def render_frame(self):
         """Add one sample per pixel to the image; its spp so far."""
         import drjit as dr
-        img = self.mi.render(self.scene, spp=1, seed=self.spp + 1)
+        if self._frozen is None:
+            self._frozen = frame_function(self.mi)
+        img = self._frozen(self.scene, self.spp + 1)
         dr.eval(img)
         img = np.asarray(img, np.float32)
         self.acc = img.astype(np.float64) if self.acc is None else self.acc + img
@@ -644,6 +655,31 @@ class View:
             with open(xml, 'w', encoding='utf-8') as f:
                 f.write(text)
         return paths
+
+
+def _opaque(value):
+    """``value`` (a Dr.Jit array) made opaque: a new value of a parameter is then an
+    input of the frozen render, not a constant that it would record anew."""
+    import drjit as dr
+    dr.make_opaque(value)
+    return value
+
+
+def frame_function(mi):
+    """f(scene, seed): a 1-spp render of ``scene``. In JIT variants a frozen function
+    (``dr.freeze``), the seed an opaque UInt32 so that each frame replays the one
+    recording; it holds to one scene and one film size (a new one for others). In
+    scalar variants, which Dr.Jit cannot freeze, plain ``mi.render``."""
+    import drjit as dr
+    if not dr.is_jit_v(mi.Float):
+        return lambda scene, seed: mi.render(scene, spp=1, seed=seed)
+    frozen = dr.freeze(lambda scene, seed: mi.render(scene, spp=1, seed=seed))
+
+    def frame(scene, seed):
+        return frozen(scene, dr.opaque(mi.UInt32, seed))
+
+    frame.frozen = frozen  # its recordings (n_recordings), for the tests
+    return frame
 
 
 def _rotate(v, axis, angle):

@@ -129,6 +129,81 @@ def test_changes_compile_no_kernel_and_change_the_image(view):
     assert min(diffs) > 1e-3, diffs
 
 
+def changed_value(control, k=0):
+    """A value of ``control`` other than its own, inside its range (k = 0 or 1: two
+    different ones, for the parameter controls)."""
+    if control.kind == 'color':
+        return ('#3060ff', '#c02010')[k]
+    if control.kind == 'bool':
+        return not control.value
+    if control.kind == 'choice':
+        return next(o for o in control.spec()['options'] if o != control.value)
+    if control.kind == 'vector':
+        return ([0.3, 0.2, 0.9], [-0.2, 0.4, 0.8])[k]
+    if control.kind == 'int':
+        return {'render.width': 48, 'render.height': 40}.get(control.id, (3, 5)[k])
+    lo, hi = control.lo, control.hi
+    f = (0.37, 0.61)[k]
+    if control.kind == 'log':
+        lo = max(lo, 1e-3)
+        return float(lo * (hi / lo) ** f)
+    return float(lo + f * (hi - lo))
+
+
+@pytest.mark.parametrize('scene', ['fig4', 'layer'])
+def test_frozen_frames_follow_every_control(variant_llvm_ad_rgb, scene, tmp_path):
+    """The view's frames replay a frozen recording of the render (dr.freeze), so that
+    the plugins' Python code is not traced again for each frame. After a change of any
+    control (each parameter, the lights, the kernel switches, the film's size) and a
+    camera move, the frame equals mi.render of the view's scene with the same seed,
+    which is traced anew: a replay that missed a change would show the old value.
+    A reload or a new film size starts a new frozen render; once each parameter has
+    been changed, changing them all again, and moving the camera, records nothing
+    anew (each frame a replay). Figure 4, and a sphere with the fur layer, whose
+    length and tangent reload the scene to grow the shell anew."""
+    from fakefur_mi.viewer import View
+    if scene == 'fig4':
+        path = XML
+    else:
+        from test_layer import XML as LAYER_XML
+        path = str(tmp_path / 'ball.xml')
+        with open(path, 'w') as f:
+            f.write(LAYER_XML)
+    v = View(path, res=RES, spp=4)
+
+    def frame_is_the_scenes(what):
+        v.render_frame()
+        want = np.array(mi.render(v.scene, spp=1, seed=1))
+        assert np.abs(v.image() - want).max() < 1e-5, what
+
+    frame_is_the_scenes('first frame')
+    kinds = set()
+    for cid, control in list(v.controls.items()):
+        if cid.endswith('surface_cos_max'):
+            continue  # moved with surface_cos_min (it must stay above it)
+        if scene == 'layer' and cid.endswith('tangent_space'):
+            continue  # a world-space tangent over a sphere: no one layer height (refused)
+        frozen = v._frozen
+        v.set({cid: changed_value(control)})
+        frame_is_the_scenes(cid)
+        assert (v._frozen is not frozen) == (control.reload or cid in ('render.width',
+                                                                       'render.height')), cid
+        kinds.add(control.kind)
+    assert {'color', 'linear', 'log', 'int', 'bool'} | ({'choice'} if scene == 'fig4' else
+                                                          {'vector'}) <= kinds, kinds
+    v.move(orbit=(25, -8), zoom=0.8)
+    frame_is_the_scenes('camera')
+    frozen, recordings = v._frozen, v._frozen.frozen.n_recordings
+    for cid, control in list(v.controls.items()):
+        if control.reload or cid.startswith('render.') or cid.endswith('surface_cos_max'):
+            continue
+        v.set({cid: changed_value(control, 1)})
+        frame_is_the_scenes(cid + ', again')
+    v.move(orbit=(-10, 4), pan=(3, 1))
+    frame_is_the_scenes('camera, again')
+    assert v._frozen is frozen and frozen.frozen.n_recordings == recordings
+
+
 def test_frames_accumulate(view):
     """Progressive: the mean of 1-spp frames; its noise falls as 1/sqrt(spp)."""
     for _ in range(4):
