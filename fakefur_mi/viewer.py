@@ -13,7 +13,8 @@ frame traces the render and records its kernels, later frames replay them with t
 parameters' current values, so a frame costs its kernels alone (the Python plugins
 are not traced again; on Figure 4 with the fur layer, 320x160, a 1-spp frame took
 0.25 s traced and 0.03 s frozen). What changes a kernel (a reload, the film's size)
-starts a new frozen function.
+starts a new frozen function; where Dr.Jit cannot freeze the render (a plugin outside
+the scene alive in the process), frames are traced (:func:`frame_function`).
 
 Everything that touches Mitsuba runs on one thread (the viewer's render thread);
 :meth:`View.check` only reads the controls, so a server may call it anywhere.
@@ -22,6 +23,7 @@ and the value.
 """
 
 import difflib
+import gc
 import math
 import os
 import re
@@ -212,6 +214,9 @@ class View:
         set_resolution(scene, self.res)
         self.scene = scene
         self._frozen = None  # the frozen render: a new scene records anew
+        # a scene replaced by a reload may sit in reference cycles: freed now, so that
+        # the next recording finds no object that the new scene does not hold
+        gc.collect()
         self.params = mi.traverse(scene)
         self.sensor_id = scene.sensors()[0].id()
         self._build_controls()
@@ -669,16 +674,37 @@ def frame_function(mi):
     """f(scene, seed): a 1-spp render of ``scene``. In JIT variants a frozen function
     (``dr.freeze``), the seed an opaque UInt32 so that each frame replays the one
     recording; it holds to one scene and one film size (a new one for others). In
-    scalar variants, which Dr.Jit cannot freeze, plain ``mi.render``."""
+    scalar variants, which Dr.Jit cannot freeze, plain ``mi.render``.
+
+    Dr.Jit refuses to record a render whose call on BSDFs (or other plugins) reaches
+    an object that the scene does not hold: one alive elsewhere in the process (a
+    BSDF loaded on its own, another scene). Then f warns once and renders each frame
+    traced, as mi.render does."""
     import drjit as dr
+
+    def traced(scene, seed):
+        return mi.render(scene, spp=1, seed=seed)
+
     if not dr.is_jit_v(mi.Float):
-        return lambda scene, seed: mi.render(scene, spp=1, seed=seed)
-    frozen = dr.freeze(lambda scene, seed: mi.render(scene, spp=1, seed=seed))
+        return traced
+    frozen = dr.freeze(traced)
 
     def frame(scene, seed):
-        return frozen(scene, dr.opaque(mi.UInt32, seed))
+        if frame.frozen is None:
+            return traced(scene, seed)
+        try:
+            return frozen(scene, dr.opaque(mi.UInt32, seed))
+        except RuntimeError as e:
+            why = str(e.__cause__ or '')
+            if 'validate()' not in why:
+                raise
+            frame.frozen = None
+            mi.Log(mi.LogLevel.Warn, 'fakefur view: frames are traced, not frozen (slower):'
+                   ' a plugin that the scene does not hold is alive in this process, and '
+                   'Dr.Jit cannot freeze a render that reaches it')
+            return traced(scene, seed)
 
-    frame.frozen = frozen  # its recordings (n_recordings), for the tests
+    frame.frozen = frozen  # None once it fell back; its n_recordings, for the tests
     return frame
 
 

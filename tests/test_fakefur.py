@@ -417,6 +417,15 @@ class HardCase:
     bsdf = params = None
 
 
+@pytest.fixture(scope='module', autouse=True)
+def _drop_the_hard_case():
+    """HardCase's BSDF goes with this module: a live plugin stays in Dr.Jit's registry,
+    which traces it into every later call on BSDFs (and keeps a later test's render
+    from being frozen)."""
+    yield
+    HardCase.bsdf = HardCase.params = None
+
+
 @given(prm=HARD_PARAMS)
 @settings(max_examples=150, deadline=None)
 def test_hard_cases_finite(prm):

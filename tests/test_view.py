@@ -150,23 +150,14 @@ def changed_value(control, k=0):
     return float(lo + f * (hi - lo))
 
 
-@pytest.mark.parametrize('scene', ['fig4', 'layer'])
-def test_frozen_frames_follow_every_control(variant_llvm_ad_rgb, scene, tmp_path):
-    """The view's frames replay a frozen recording of the render (dr.freeze), so that
-    the plugins' Python code is not traced again for each frame. After a change of any
-    control (each parameter, the lights, the kernel switches, the film's size) and a
-    camera move, the frame equals mi.render of the view's scene with the same seed,
-    which is traced anew: a replay that missed a change would show the old value.
-    A reload or a new film size starts a new frozen render; once each parameter has
-    been changed, changing them all again, and moving the camera, records nothing
-    anew (each frame a replay). Figure 4, and a sphere with the fur layer, whose
-    length and tangent reload the scene to grow the shell anew."""
+def frozen_frames_check(scene, folder):
+    """The body of test_frozen_frames_follow_every_control, run in a fresh process."""
     from fakefur_mi.viewer import View
     if scene == 'fig4':
         path = XML
     else:
         from test_layer import XML as LAYER_XML
-        path = str(tmp_path / 'ball.xml')
+        path = os.path.join(folder, 'ball.xml')
         with open(path, 'w') as f:
             f.write(LAYER_XML)
     v = View(path, res=RES, spp=4)
@@ -175,6 +166,7 @@ def test_frozen_frames_follow_every_control(variant_llvm_ad_rgb, scene, tmp_path
         v.render_frame()
         want = np.array(mi.render(v.scene, spp=1, seed=1))
         assert np.abs(v.image() - want).max() < 1e-5, what
+        assert v._frozen.frozen is not None, what  # recorded, not fallen back
 
     frame_is_the_scenes('first frame')
     kinds = set()
@@ -202,6 +194,48 @@ def test_frozen_frames_follow_every_control(variant_llvm_ad_rgb, scene, tmp_path
     v.move(orbit=(-10, 4), pan=(3, 1))
     frame_is_the_scenes('camera, again')
     assert v._frozen is frozen and frozen.frozen.n_recordings == recordings
+
+
+@pytest.mark.parametrize('scene', ['fig4', 'layer'])
+def test_frozen_frames_follow_every_control(variant_llvm_ad_rgb, scene, tmp_path):
+    """The view's frames replay a frozen recording of the render (dr.freeze), so that
+    the plugins' Python code is not traced again for each frame. After a change of any
+    control (each parameter, the lights, the kernel switches, the film's size) and a
+    camera move, the frame equals mi.render of the view's scene with the same seed,
+    which is traced anew: a replay that missed a change would show the old value.
+    A reload or a new film size starts a new frozen render; once each parameter has
+    been changed, changing them all again, and moving the camera, records nothing
+    anew (each frame a replay). Figure 4, and a sphere with the fur layer, whose
+    length and tangent reload the scene to grow the shell anew. In a fresh process,
+    as `fakefur view` runs: Dr.Jit freezes no render that reaches a plugin outside
+    the scene, and other tests keep some alive (next test)."""
+    import subprocess
+    import sys
+    code = ('import sys; sys.path.insert(0, sys.argv[1]); import mitsuba as mi; '
+            'mi.set_variant("llvm_ad_rgb"); import test_view; '
+            'test_view.frozen_frames_check(sys.argv[2], sys.argv[3])')
+    run = subprocess.run([sys.executable, '-c', code, os.path.join(ROOT, 'tests'), scene,
+                          str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+
+
+def test_frames_are_traced_where_a_plugin_outside_the_scene_is_alive(variant_llvm_ad_rgb,
+                                                                     capfd):
+    """A BSDF loaded on its own (not in the view's scene) stops Dr.Jit from freezing
+    the render: the view says so once and renders each frame traced, as mi.render."""
+    from fakefur_mi.viewer import View
+    stray = mi.load_dict({'type': 'fakefur'})  # alive through the test
+    v = View(XML, res=RES, spp=4)
+    capfd.readouterr()
+    for k in range(3):
+        v.render_frame()
+    assert v._frozen.frozen is None
+    log = capfd.readouterr()
+    assert (log.out + log.err).count('frames are traced, not frozen') == 1
+    want = sum(np.array(mi.render(v.scene, spp=1, seed=k + 1)) for k in range(3)) / 3
+    assert np.abs(v.image() - want).max() < 1e-5
+    del stray
 
 
 def test_frames_accumulate(view):
