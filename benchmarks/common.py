@@ -84,6 +84,23 @@ def render_times(mi, scene, counts, repeats=3):
     return out
 
 
+def fresh_process_times(jobs, command, rounds):
+    """{job: {spp: seconds}}: ``rounds`` rounds in which each of ``jobs`` in turn runs
+    ``command(job)`` (an argument list) in a fresh process, whose last line of output
+    is {spp: seconds} as JSON (render_times there); the medians over the rounds."""
+    import json
+    import statistics
+    import subprocess
+    got = {job: {} for job in jobs}
+    for _ in range(rounds):
+        for job in jobs:
+            out = subprocess.run(command(job), check=True, capture_output=True,
+                                 text=True).stdout
+            for n, t in json.loads(out.strip().splitlines()[-1]).items():
+                got[job].setdefault(int(n), []).append(t)
+    return {job: {n: statistics.median(v) for n, v in t.items()} for job, t in got.items()}
+
+
 def machine():
     """One line naming the machine and the variant that the figures come from."""
     import drjit as dr

@@ -35,12 +35,12 @@ Mitsuba-hair strands).
 import argparse
 import json
 import os
-import subprocess
 import sys
 
 import numpy as np
 
-from common import HERE, RESULTS, machine, render_times, save_report, set_up
+from common import (HERE, RESULTS, fresh_process_times, machine, render_times, save_report,
+                    set_up)
 from speed_vs_error import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
                             shape_mask, silhouette_band, sphere_case, time_to_reach,
                             timed_render)
@@ -123,23 +123,16 @@ def series_times(index, quick, rounds):
     process (child), alternating, the median over ``rounds`` rounds. The two multi-bounce
     configurations share fake fur's scene, timed once."""
     jobs = [(0, 'fake'), (0, 'strands'), (1, 'fake'), (1, 'strands'), (2, 'strands')]
-    got = {job: {} for job in jobs}
     workdir = os.path.join(RESULTS, 'multibounce_child')
     os.makedirs(workdir, exist_ok=True)
     try:
-        for _ in range(rounds):
-            for config, method in jobs:
-                cmd = [sys.executable, os.path.join(HERE, 'multibounce.py'), '--child',
-                       str(index), str(config), method, workdir] + (['--quick'] if quick
-                                                                    else [])
-                out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-                for n, t in json.loads(out.strip().splitlines()[-1]).items():
-                    got[(config, method)].setdefault(int(n), []).append(t)
+        times = fresh_process_times(jobs, lambda job: [
+            sys.executable, os.path.join(HERE, 'multibounce.py'), '--child', str(index),
+            str(job[0]), job[1], workdir] + (['--quick'] if quick else []), rounds)
     finally:
         for f in os.listdir(workdir):
             os.remove(os.path.join(workdir, f))
         os.rmdir(workdir)
-    times = {job: {n: float(np.median(v)) for n, v in t.items()} for job, t in got.items()}
     times[(2, 'fake')] = times[(1, 'fake')]
     return times
 

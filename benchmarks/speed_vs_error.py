@@ -45,13 +45,12 @@ import json
 import math
 import os
 import platform
-import subprocess
 import sys
 import time
 
 import numpy as np
 
-from common import render_times, save_report, scratch, sphere_scene
+from common import fresh_process_times, render_times, save_report, scratch, sphere_scene
 from fakefur_mi.layer import own_key
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -297,21 +296,15 @@ def method_times(name, spps, workdir, variant, rounds):
     """{method: {spp: seconds}} for case ``name``: each method timed in a fresh process
     (child), the methods alternating, the median over ``rounds`` rounds. The hybrid only
     at EQUAL_SPP (it has no error curve)."""
-    counts = {m: [EQUAL_SPP] if m == 'hybrid' else list(spps) for m in TIMED}
-    got = {m: {n: [] for n in counts[m]} for m in TIMED}
-    for _ in range(rounds):
-        for m in TIMED:
-            sub = os.path.join(workdir, 'child')
-            os.makedirs(sub, exist_ok=True)
-            cmd = [sys.executable, os.path.abspath(__file__), '--child', name, m, sub,
-                   '--spps', *map(str, counts[m])]
-            if variant:
-                cmd += ['--variant', variant]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-            times = json.loads(out.strip().splitlines()[-1])
-            for n in counts[m]:
-                got[m][n].append(times[str(n)])
-    return {m: {n: float(np.median(v)) for n, v in got[m].items()} for m in TIMED}
+    sub = os.path.join(workdir, 'child')
+    os.makedirs(sub, exist_ok=True)
+
+    def command(method):
+        counts = [EQUAL_SPP] if method == 'hybrid' else spps
+        return ([sys.executable, os.path.abspath(__file__), '--child', name, method, sub,
+                 '--spps', *map(str, counts)] + (['--variant', variant] if variant else []))
+
+    return fresh_process_times(TIMED, command, rounds)
 
 
 def run_case(mi, case, spps, ref_spp, workdir, variant, rounds):
