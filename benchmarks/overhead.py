@@ -23,9 +23,8 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 
-from common import HERE, machine, sphere_scene
+from common import HERE, machine, render_times, sphere_scene
 
 CONFIGS = ('diffuse', 'fakefur', 'diffuse, beside another BSDF',
            'fakefur, beside another BSDF')
@@ -42,22 +41,14 @@ def scene(bsdf, res, spp):
 
 def child(args):
     """Load one BSDF's scene, render once to compile, then 3 times: print the median."""
-    import drjit as dr
     import mitsuba as mi
     mi.set_variant(args.variant)
     import fakefur_mi  # noqa: F401  (registers fakefur)
     name, _, beside = args.child.partition(', ')
     other = mi.load_dict({'type': 'diffuse'}) if beside else None  # noqa: F841 (kept)
     s = mi.load_dict(scene(BSDFS[name], args.res, args.spp))
-    dr.eval(mi.render(s, seed=0))
-    times = []
-    for k in range(3):
-        dr.sync_thread()
-        t0 = time.perf_counter()
-        dr.eval(mi.render(s, seed=args.round * 3 + k + 1))
-        dr.sync_thread()
-        times.append(time.perf_counter() - t0)
-    print(json.dumps({'time': statistics.median(times), 'machine': machine()}))
+    t = render_times(mi, s, [args.spp])[args.spp]
+    print(json.dumps({'time': t, 'machine': machine()}))
 
 
 def main():
@@ -67,7 +58,6 @@ def main():
     ap.add_argument('--spp', type=int, default=64)
     ap.add_argument('--res', type=int, default=256)
     ap.add_argument('--child', choices=CONFIGS, help=argparse.SUPPRESS)
-    ap.add_argument('--round', type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     for name in ('runs', 'spp', 'res'):
         if getattr(args, name) < 1:
@@ -76,11 +66,11 @@ def main():
         child(args)
         return
     times = {k: [] for k in CONFIGS}
-    for run in range(args.runs):
+    for _ in range(args.runs):
         for k in CONFIGS:
             out = subprocess.run([sys.executable, os.path.join(HERE, 'overhead.py'),
                                   '--variant', args.variant, '--spp', str(args.spp),
-                                  '--res', str(args.res), '--child', k, '--round', str(run)],
+                                  '--res', str(args.res), '--child', k],
                                  check=True, capture_output=True, text=True).stdout
             got = json.loads(out.strip().splitlines()[-1])
             times[k].append(got['time'])

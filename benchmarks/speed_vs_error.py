@@ -308,10 +308,10 @@ def method_times(name, spps, workdir, variant, rounds):
 
 
 def run_case(mi, case, spps, ref_spp, workdir, variant, rounds):
-    import fakefur_mi
-    scene_fake = mi.load_dict(case['scene'])
-    scene_curved = fakefur_mi.load_dict(curved_scene(case))
-    scene_layer = fakefur_mi.load_dict(layer_scene(case))
+    # the scenes as the timing children load them (method_scene); the hybrid's and the
+    # strands' with what the report needs of them
+    scene_fake, scene_curved, scene_layer = (method_scene(mi, case, m, workdir)
+                                             for m in METHODS[:3])
     st, strand_dict, write_s = grow(mi, case, workdir)
     scene_hybrid, kept = hybrid(mi, case, workdir)
     t0 = time.perf_counter()
