@@ -13,6 +13,7 @@ and the live view) call it.
 
 import numpy as np
 
+from .bsdfs.fakefur import is_coat
 from .params import FakeFurError
 
 DIAGONAL = 'vertex_curvature'
@@ -189,9 +190,8 @@ def mesh_divergence(mi, shape, attribute, arrays):
 def field_attribute(coat):
     """The world-space vertex attribute that holds ``coat``'s hair direction, or None
     (a constant, local or combed tangent: no field known at the vertices)."""
-    name = getattr(coat, 'm_tangent_attribute', None)
-    if name is None or getattr(coat, 'm_tangent_space', None) != 'world' \
-            or not name.startswith('vertex_'):
+    name = coat.tangent_attribute
+    if name is None or coat.tangent_space != 'world' or not name.startswith('vertex_'):
         return None
     return name
 
@@ -206,13 +206,13 @@ def with_curvature(scene):
     seen = {}
     for shape in scene.shapes():
         coat = shape.bsdf()
-        if not getattr(coat, 'm_curved', False) or coat.m_curvature_given:
+        if not (is_coat(coat) and coat.wants_curvature):
             continue
         # a mesh with its vertices in reach (Mitsuba's rectangle is a mesh without: flat)
         mesh = shape.is_mesh() and 'vertex_positions' in mi.traverse(shape).keys()
         const = None if mesh else np.concatenate(constant_curvature(mi, shape))
         arrays = mesh_arrays(mi, shape) if mesh else None
-        field = None if coat.m_divergence_given else field_attribute(coat)
+        field = None if coat.divergence_given else field_attribute(coat)
         if id(coat) in seen:  # the coat held in seen: its id stays its own
             _, other, other_mesh, other_const = seen[id(coat)]
             same = (mesh and other_mesh) or (not mesh and not other_mesh and np.allclose(

@@ -18,6 +18,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from . import xmlscene
+from .bsdfs.fakefur import is_coat
 from .images import ImageError, read_linear, tonemap, write_exr
 from .params import COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, shape_name
 from .scene import Progress, SceneError, load_scene
@@ -195,10 +196,10 @@ def check_layer_heights(scenes, names):
     for scene in scenes:
         for shape in scene.shapes():
             coat = shape.bsdf()
-            if not getattr(coat, 'm_layer_grown', False):
+            if not (is_coat(coat) and coat.layer_grown):
                 continue
             for name in names:
-                if name in LAYER_HEIGHT_PARAMS and name in coat.m_textures:
+                if name in LAYER_HEIGHT_PARAMS and coat.has_texture(name):
                     raise FitError(f'"{name}" sets the height of the fur layer ("shell") of '
                                    f'{shape_name(shape)}, which is grown once, when the scene '
                                    f'loads, and would not follow the fit: fit "{name}" '

@@ -24,9 +24,11 @@ import re
 
 import numpy as np
 
-from .bsdfs.fakefur import mesh_attributes
+from .bsdfs.fakefur import is_coat, mesh_attributes
 from .curvature import mesh_arrays, with_curvature
-from .model import LAYER_TZ_MIN, hair_curvature, layer_top
+from .model.core import LAYER_TZ_MIN
+from .model.curved import hair_curvature
+from .model.layer import layer_top
 from .params import FakeFurError, shape_name
 
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
@@ -39,7 +41,8 @@ SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells
 
 def coated(scene):
     """(shape, coat) for every shape whose fakefur coat asks for the layer."""
-    return [(s, s.bsdf()) for s in scene.shapes() if getattr(s.bsdf(), 'm_shell', False)]
+    return [(s, s.bsdf()) for s in scene.shapes()
+            if is_coat(s.bsdf()) and s.bsdf().wants_layer]
 
 
 def own_key(shape, fallback):
@@ -111,7 +114,7 @@ def _vertex_interactions(mi, mesh, p, faces, normals):
 def coat_heights(mi, si, coat, count):
     """The layer's height of the coat at the interactions ``si`` (count,): h = l max(T.N,
     z_min), or over curved skin (a ``curved`` coat) the height its straight hairs' tips
-    reach (model.layer_top); NaN where si is not valid."""
+    reach (model.layer.layer_top); NaN where si is not valid."""
     if isinstance(si, list):  # scalar variants
         return np.array([coat_heights(mi, one, coat, 1)[0] if one.is_valid() else np.nan
                          for one in si])
@@ -130,7 +133,7 @@ def heights(mi, shape, coat, points, normals):
 
 
 def _check_coat(shape, coat):
-    if 'length' not in coat.m_textures:
+    if not coat.has_hair_geometry:
         raise FakeFurError(f'fakefur: the fur layer of {shape_name(shape)} needs the hair '
                            'length: give "length", "radius_base" and "radius_tip" instead '
                            'of "hair_area"')
@@ -240,7 +243,7 @@ def shell_shape(mi, shape, coat):
     ids = shape.id(), coat.id()
     bsdf = mi.load_dict({'type': 'fakefur_shell', 'coat': coat, 'skin': shape,
                          'layer': copy, 'spread': spread})
-    coat.m_layer_grown = True  # its height is fixed now (LAYER_HEIGHT_PARAMS)
+    coat.mark_layer_grown()  # its height is fixed now (LAYER_HEIGHT_PARAMS)
     shape.set_id(ids[0])  # load_dict names a loaded object after its key: undo that
     coat.set_id(ids[1])
     if shape.is_mesh():
@@ -308,62 +311,3 @@ def load_dict(scene_dict):
     """``mi.load_dict`` followed by :func:`with_layer`."""
     import mitsuba as mi
     return with_layer(mi.load_dict(scene_dict))
-
-
-# -- the layer's coverage at the outline, against strands -----------------------------
-
-def outline_rays(kind, radius, distances, rng, axis_half=0.5):
-    """Parallel rays along +y that pass a sphere or a z-axis cylinder (at the origin, of
-    ``radius``) ``distances`` (N,) outside its outline: (origins (N, 3), sectors (N,)),
-    sectors numbering 32 arcs of the outline (sphere) or 32 pieces of its two sides
-    (cylinder, |z| <= axis_half) for the spread of a strand measurement."""
-    n = len(distances)
-    r = radius + np.asarray(distances, np.float64)
-    if kind == 'sphere':
-        phi = rng.uniform(0.0, 2.0 * np.pi, n)
-        o = np.stack([r * np.cos(phi), np.full(n, -10.0), r * np.sin(phi)], 1)
-        sector = (phi / (2.0 * np.pi) * 32).astype(int)
-    elif kind == 'cylinder':
-        side = np.where(rng.random(n) < 0.5, -1.0, 1.0)
-        z = rng.uniform(-axis_half, axis_half, n)
-        o = np.stack([side * r, np.full(n, -10.0), z], 1)
-        sector = ((z + axis_half) / (2 * axis_half) * 16).astype(int).clip(0, 15) + \
-            16 * (side > 0)
-    else:
-        raise ValueError(f'outline_rays: kind "{kind}" is not sphere or cylinder')
-    return o, sector
-
-
-def _rays(mi, origins):
-    return mi.Ray3f(mi.Point3f(origins.astype(np.float32).T), mi.Vector3f(0.0, 1.0, 0.0))
-
-
-def strand_hits(mi, strand_scene, skin_scene, origins):
-    """Whether each ray along +y from ``origins`` meets a strand before the skin."""
-    ray = _rays(mi, origins)
-    t_strand = np.array(strand_scene.ray_intersect(ray).t)
-    t_skin = np.array(skin_scene.ray_intersect(ray).t)
-    return np.isfinite(t_strand) & (t_strand < np.where(np.isfinite(t_skin), t_skin,
-                                                         np.inf) * (1.0 - 1e-6))
-
-
-def layer_opacity(mi, shell, origins):
-    """The layer's alpha for each ray along +y from ``origins`` (1 - the shell's null
-    transmission where it enters the shell; 0 where it misses it)."""
-    scene = mi.load_dict({'type': 'scene', own_key(shell, 'shell'): shell})
-    si = scene.ray_intersect(_rays(mi, origins))
-    valid = si.is_valid()
-    tr = shell.bsdf().eval_null_transmission(si, valid)
-    return np.where(np.array(valid), 1.0 - np.array(tr)[0], 0.0)
-
-
-def binned(distances, values, sectors, edges):
-    """(mean, standard error) of ``values`` per bin of ``distances``; the error from the
-    spread of the sectors' means (strand placement and ray sampling both)."""
-    mean, err = [], []
-    for a, b in zip(edges[:-1], edges[1:]):
-        m = (distances >= a) & (distances < b)
-        per = np.array([values[m][sectors[m] == k].mean() for k in np.unique(sectors[m])])
-        mean.append(values[m].mean())
-        err.append(per.std(ddof=1) / np.sqrt(len(per)))
-    return np.array(mean), np.array(err)

@@ -29,7 +29,11 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from . import model
+import mitsuba as mi
+
+from .bsdfs import variant_class
+from .model.curved import curved_path
+from .model.split import with_density
 
 RAMP = 4.0        # the resolved criteria fade over a factor 4
 SIL_RAMP = 2.0    # the silhouette over a factor 2 in |N.V|
@@ -117,74 +121,81 @@ def strand_weight(cam, p, n, density, radius, hairs_per_pixel=1.0, hair_pixels=1
     return dr.select(seen, dr.maximum(resolved, sil), 0.0)
 
 
+class FakeFurLODTexture:
+    """The methods of the ``fakefur_lod`` texture: (1 - w) D, the fake fur's share of
+    the density; a fakefur coat takes it along its incoming path (along_path)."""
+
+    def __init__(self, props):
+        mi.Texture.__init__(self, props)
+        self.m_density = float(props.get('density'))
+        self.m_radius = float(props.get('radius'))
+        self.m_hpp = float(props.get('hairs_per_pixel', 1.0))
+        self.m_px = float(props.get('hair_pixels', 1.0))
+        self.m_sil = float(props.get('silhouette', 0.2))
+        self.m_margin = float(props.get('margin', 0.0))
+        self.m_cam = Camera(
+            origin=tuple(props.get('origin')), forward=tuple(props.get('forward')),
+            right=tuple(props.get('right')), up=tuple(props.get('up')),
+            tan_half_x=float(props.get('tan_half_x')),
+            tan_half_y=float(props.get('tan_half_y')), width=int(props.get('width')))
+
+    @property
+    def full_density(self):
+        """D, the density of the whole coat (strands and fake fur)."""
+        return self.m_density
+
+    def weight(self, si, active=True):
+        return strand_weight(self.m_cam, si.p, si.sh_frame.n, self.m_density,
+                             self.m_radius, self.m_hpp, self.m_px, self.m_sil,
+                             self.m_margin)
+
+    def eval_1(self, si, active=True):
+        return dr.select(active, self.m_density * (1.0 - self.weight(si, active)), 0.0)
+
+    def along_path(self, si, p, v, active=True):
+        """(1 - w) D along the direction v (local, v.z > 0) from si: w the mean strand
+        weight over the roots under the straight path from the skin through the
+        layer, each root weighed by the hairs the path meets there
+        (model.curved.curved_path's nodes): at distance s along the path the skin's normal
+        has turned to N + kappa s v. Over curved skin only (``p.curvature``, the
+        coat's ``curved``): on flat skin the normal does not turn, and w at si is
+        the mean. ``p``: the coat at si."""
+        if p.curvature is None:
+            return self.eval_1(si, active)
+        full = with_density(p, self.m_density)  # the nodes' weights: all hairs
+        kappa, nodes = curved_path(v, full)
+        n, d = si.sh_frame.n, si.to_world(v)
+        total = shared = 0.0
+        for s, dx in nodes:
+            root = dr.normalize(n + kappa * s * d)
+            shared += dx * strand_weight(self.m_cam, si.p, root, self.m_density,
+                                         self.m_radius, self.m_hpp, self.m_px,
+                                         self.m_sil, self.m_margin)
+            total += dx
+        w = dr.select(total > 0.0, shared / dr.select(total > 0.0, total, 1.0),
+                      self.weight(si, active))
+        return dr.select(active, self.m_density * (1.0 - w), 0.0)
+
+    def eval(self, si, active=True):
+        return mi.Color3f(self.eval_1(si, active))
+
+    def mean(self):
+        return self.m_density
+
+    def traverse(self, callback):
+        pass
+
+    def parameters_changed(self, keys=[]):
+        pass
+
+    def to_string(self):
+        return (f'FakeFurLOD[density = {self.m_density}, hairs_per_pixel = {self.m_hpp}, '
+                f'hair_pixels = {self.m_px}, silhouette = {self.m_sil}]')
+
+
 def make_lod_texture_class(mi):
-    """The ``fakefur_lod`` texture: (1 - w) D, the fake fur's share of the density; a
-    fakefur coat takes it along its incoming path (along_path)."""
-
-    class FakeFurLOD(mi.Texture):
-        def __init__(self, props):
-            mi.Texture.__init__(self, props)
-            self.m_density = float(props.get('density'))
-            self.m_radius = float(props.get('radius'))
-            self.m_hpp = float(props.get('hairs_per_pixel', 1.0))
-            self.m_px = float(props.get('hair_pixels', 1.0))
-            self.m_sil = float(props.get('silhouette', 0.2))
-            self.m_margin = float(props.get('margin', 0.0))
-            self.m_cam = Camera(
-                origin=tuple(props.get('origin')), forward=tuple(props.get('forward')),
-                right=tuple(props.get('right')), up=tuple(props.get('up')),
-                tan_half_x=float(props.get('tan_half_x')),
-                tan_half_y=float(props.get('tan_half_y')), width=int(props.get('width')))
-
-        def weight(self, si, active=True):
-            return strand_weight(self.m_cam, si.p, si.sh_frame.n, self.m_density,
-                                 self.m_radius, self.m_hpp, self.m_px, self.m_sil,
-                                 self.m_margin)
-
-        def eval_1(self, si, active=True):
-            return dr.select(active, self.m_density * (1.0 - self.weight(si, active)), 0.0)
-
-        def along_path(self, si, p, v, active=True):
-            """(1 - w) D along the direction v (local, v.z > 0) from si: w the mean strand
-            weight over the roots under the straight path from the skin through the
-            layer, each root weighed by the hairs the path meets there
-            (model.curved_path's nodes): at distance s along the path the skin's normal
-            has turned to N + kappa s v. Over curved skin only (``p.curvature``, the
-            coat's ``curved``): on flat skin the normal does not turn, and w at si is
-            the mean. ``p``: the coat at si."""
-            if getattr(p, 'curvature', None) is None:
-                return self.eval_1(si, active)
-            full = model.with_density(p, self.m_density)  # the nodes' weights: all hairs
-            kappa, nodes = model.curved_path(v, full)
-            n, d = si.sh_frame.n, si.to_world(v)
-            total = shared = 0.0
-            for s, dx in nodes:
-                root = dr.normalize(n + kappa * s * d)
-                shared += dx * strand_weight(self.m_cam, si.p, root, self.m_density,
-                                             self.m_radius, self.m_hpp, self.m_px,
-                                             self.m_sil, self.m_margin)
-                total += dx
-            w = dr.select(total > 0.0, shared / dr.select(total > 0.0, total, 1.0),
-                          self.weight(si, active))
-            return dr.select(active, self.m_density * (1.0 - w), 0.0)
-
-        def eval(self, si, active=True):
-            return mi.Color3f(self.eval_1(si, active))
-
-        def mean(self):
-            return self.m_density
-
-        def traverse(self, callback):
-            pass
-
-        def parameters_changed(self, keys=[]):
-            pass
-
-        def to_string(self):
-            return (f'FakeFurLOD[density = {self.m_density}, hairs_per_pixel = {self.m_hpp}, '
-                    f'hair_pixels = {self.m_px}, silhouette = {self.m_sil}]')
-
-    return FakeFurLOD
+    """The ``fakefur_lod`` texture class for the active Mitsuba variant."""
+    return variant_class(mi.Texture, FakeFurLODTexture, 'FakeFurLOD')
 
 
 def lod_texture(cam, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,

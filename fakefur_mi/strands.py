@@ -12,14 +12,12 @@ into the same scene with strands over a Lambertian skin. ``hybrid_scene``
 where hairs are resolved or in silhouette, fake fur for the rest of the density.
 """
 
-import math
 import os
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from .lod import hybrid_scene  # noqa: F401  (the level-of-detail mode)
 
 BATCH = 1 << 21  # roots per Mitsuba call: bounds the JIT's memory
 DEFAULT_HAIR = (0.637597, 0.287441, 0.177888)  # fakefur's default hair colour, linear
@@ -63,7 +61,7 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
     """
     import drjit as dr
     import mitsuba as mi
-    from .model import reference_tangent
+    from .model.core import reference_tangent
     if min(density, length, radius_base, radius_tip) < 0:
         raise ValueError('strands: density, length and radii must be >= 0')
     t0 = time.perf_counter()
@@ -163,49 +161,3 @@ def strands_shape(fur, curve_path, tangents_path, normalization='goldman'):
         if k in fur:
             bsdf[k] = fur[k]
     return {'type': 'linearcurve', 'filename': os.path.abspath(curve_path), 'bsdf': bsdf}
-
-
-def measured_coverage(scene, view, half, rays, cells=8, seed=0):
-    """Fraction of parallel rays from direction ``view`` (unit, towards the viewer)
-    that meet a strand before the skin plane z = 0, aimed at points uniform in
-    [-half, half]^2 of that plane. Returns (fraction, standard error), the error
-    from the spread over cells x cells sub-squares (rays and hair placement both)."""
-    import mitsuba as mi
-    rng = np.random.default_rng(seed)
-    q = rng.uniform(-half, half, size=(rays, 2))
-    v = np.asarray(view, np.float64) / np.linalg.norm(view)
-    far = FAR
-    o = np.column_stack([q, np.zeros(rays)]) + far * v
-    ray = mi.Ray3f(mi.Point3f(o.T.astype(np.float32)),
-                   mi.Vector3f(np.tile(-v, (rays, 1)).T.astype(np.float32)))
-    si = scene.ray_intersect(ray)
-    t = np.array(si.t)
-    hit = t < far * (1.0 - 1e-5)
-    cell = (np.floor((q + half) / (2 * half) * cells).clip(0, cells - 1) @ [cells, 1])
-    counts = np.bincount(cell.astype(int), minlength=cells * cells)
-    per = np.bincount(cell.astype(int), weights=hit, minlength=cells * cells) / counts
-    return float(hit.mean()), float(per.std(ddof=1) / math.sqrt(cells * cells))
-
-
-def crossings(scene, origins, directions, step=1e-3, most=60):
-    """How many strands of ``scene`` each ray meets: rays from ``origins`` along unit
-    ``directions`` ((N, 3) arrays), each traced again ``step`` past every hit (more
-    than a hair's width, so that no hair counts twice, and far less than the gap between
-    the hairs along a ray). The mean is the coat's x(V), with no Poisson assumption
-    (docs/MODEL.md); (N,) counts. Raises ValueError if a ray meets more than ``most``."""
-    import mitsuba as mi
-    o = np.asarray(origins, np.float64)
-    d = np.asarray(directions, np.float64)
-    count = np.zeros(len(o), np.int64)
-    t0 = np.zeros(len(o))
-    alive = np.ones(len(o), bool)
-    for _ in range(most + 1):  # the last trace finds no more, or a ray met too many
-        ray = mi.Ray3f(mi.Point3f((o + d * t0[:, None]).T.astype(np.float32)),
-                       mi.Vector3f(d.T.astype(np.float32)))
-        t = np.array(scene.ray_intersect(ray).t)
-        alive &= np.isfinite(t) & (t < 1e30)
-        count += alive
-        t0 = np.where(alive, t0 + t + step, t0)
-        if not alive.any():
-            return count
-    raise ValueError(f'strands.crossings: a ray met more than {most} strands')

@@ -32,6 +32,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from . import xmlscene
+from .bsdfs.fakefur import is_coat
 from .images import atomic_outputs, tonemap, write_exr, write_png
 from .layer import with_layer
 from .params import (COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, TANGENT_SPACES,
@@ -251,7 +252,7 @@ class View:
         # the coat (the object that holds hair_count): where it has a fur layer, the
         # parameters that set the layer's height reload the scene, which grows it anew
         coat = p.properties[f'{prefix}.hair_count'][2]
-        regrow = getattr(coat, 'm_layer_grown', False)
+        regrow = is_coat(coat) and coat.layer_grown
 
         def write_prop(el_factory):
             def write(tree, v):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import fakefur_numpy as F
+import measure
 from fakefur_mi.curvature import NO_FACE, face_neighbours, mesh_arrays
 from helpers import point_interaction
 
@@ -17,13 +18,13 @@ COAT = dict(density=41700.0, length=0.25, radius_base=1e-4, radius_tip=5e-5)
 
 
 def params(mi_, t, k, coat=COAT):
-    from fakefur_mi import model as M
-    p = M.FurParams()
+    from fakefur_mi.model import core
+    p = core.FurParams()
     for name, value in coat.items():
         setattr(p, name, mi_.Float(value))
-    p.hair_area = M.hair_area(p.length, p.radius_base, p.radius_tip)
+    p.hair_area = core.hair_area(p.length, p.radius_base, p.radius_tip)
     p.hair_count = mi_.Float(0.0)
-    p.tangent = M.reference_tangent(mi_.Vector3f(*[float(c) for c in t]))
+    p.tangent = core.reference_tangent(mi_.Vector3f(*[float(c) for c in t]))
     p.curvature = None if k is None else tuple(mi_.Float(float(c)) for c in k)
     return p
 
@@ -50,11 +51,11 @@ def test_curved_coverage_matches_the_geometry(variant_llvm_ad_rgb, t):
     """The 6-point rule against the paths and hairs built over each section's circle
     (tests/fakefur_numpy.py, 4000 points): sphere-like, saddle-free anisotropic,
     partly concave, strongly curved; hair standing, tilted, lying in the skin."""
-    from fakefur_mi import model as M
+    from fakefur_mi.model import curved as curved_model
     v = hemisphere(np.random.default_rng(3), 200)
     tn = np.array(t, np.float64) / np.linalg.norm(t)
     for k in CURVATURES:
-        x = np.array(M.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), params(mi, t, k)))
+        x = np.array(curved_model.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), params(mi, t, k)))
         ref = F.curved_coverage(v, tn, twin_prm(), F.normal_curvature(v, k), k)
         np.testing.assert_allclose(x, ref, rtol=5e-4, err_msg=f'curvature {k}')
         assert np.all(np.isfinite(x))
@@ -62,14 +63,14 @@ def test_curved_coverage_matches_the_geometry(variant_llvm_ad_rgb, t):
 
 def test_flat_skin_is_goldman(variant_llvm_ad_rgb):
     """Zero curvature gives D A_h g(V) exactly, and the coat's eval is unchanged."""
-    from fakefur_mi import model as M
+    from fakefur_mi.model import core, curved as curved_model
     rng = np.random.default_rng(4)
     v = hemisphere(rng, 300)
     for t in TANGENTS:
         p = params(mi, t, (0, 0, 0))
         vv = mi.Vector3f(v.T.astype(np.float32))
-        x = np.array(M.curved_coverage(vv, p))
-        flat = np.array(M.coverage(vv, p.tangent, p.density, p.hair_area))
+        x = np.array(curved_model.curved_coverage(vv, p))
+        flat = np.array(core.coverage(vv, p.tangent, p.density, p.hair_area))
         np.testing.assert_allclose(x, flat, rtol=2e-6)
     base = dict(type='fakefur', length=0.25, radius_base=1e-4, radius_tip=5e-5,
                 density=30000.0, tangent=[1, 0.4, 0.5])
@@ -325,7 +326,7 @@ def test_opacity_over_a_sphere_matches_strands(variant_llvm_ad_rgb, strand_spher
     path crosses a long arc of the layer and the model keeps the skin point's hair
     direction for all of it, while the sphere's hair field turns along the arc),
     where Goldman's flat skin is 0.04 to 0.2 too opaque."""
-    from fakefur_mi import model as M
+    from fakefur_mi.model import coat as coat_model
     scene = mi.load_dict({'type': 'scene', 'c': {'type': 'linearcurve',
                                                  'filename': strand_sphere},
                           's': {'type': 'sphere'}})
@@ -339,8 +340,8 @@ def test_opacity_over_a_sphere_matches_strands(variant_llvm_ad_rgb, strand_spher
     si = skin.ray_intersect(ray)
     hit = np.array(scene.ray_intersect(ray).t) < np.array(si.t) * (1 - 1e-6)
     e = si.to_local(-ray.d)
-    curved = np.array(M.fur_opacity(e, params(mi, TILT, (1, 0, 1), COAT_STRANDS)))
-    flat = np.array(M.fur_opacity(e, params(mi, TILT, None, COAT_STRANDS)))
+    curved = np.array(coat_model.fur_opacity(e, params(mi, TILT, (1, 0, 1), COAT_STRANDS)))
+    flat = np.array(coat_model.fur_opacity(e, params(mi, TILT, None, COAT_STRANDS)))
     ez = np.array(e.z)
     for lo, hi in ((0.0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, 0.7), (0.7, 1.01)):
         m = (ez >= lo) & (ez < hi)
@@ -459,14 +460,14 @@ def test_curved_coverage_with_divergence_matches_the_geometry(variant_llvm_ad_rg
     """With the hair field's divergence the 6-point rule against the twin's 4000-point
     integral, over curved and flat skin (4.0: the hairs past 1/delta along them
     counted none)."""
-    from fakefur_mi import model as M
+    from fakefur_mi.model import curved as curved_model
     v = hemisphere(np.random.default_rng(5), 120)
     for t in ((1, 0.2, 0.3), (1, 1, 3)):
         tn = np.array(t, np.float64) / np.linalg.norm(t)
         for k in ((1, 0, 1), (0, 0, 0), (2.0, 0.5, 0.3)):
             p = params(mi, t, k)
             p.divergence = mi.Float(divergence)
-            x = np.array(M.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), p))
+            x = np.array(curved_model.curved_coverage(mi.Vector3f(v.T.astype(np.float32)), p))
             ref = F.curved_coverage(v, tn, twin_prm(), F.normal_curvature(v, k), k,
                                     divergence=divergence)
             np.testing.assert_allclose(x, ref, rtol=5e-4, err_msg=f'{t} {k}')
@@ -480,7 +481,8 @@ def strand_counts(tmp_path, hair, seed):
     curved coat's x(L) with the divergence that the loader gives it and without, and
     each ray's block of origins (16 blocks of 0.3 x 0.3)."""
     import fakefur_mi
-    from fakefur_mi import model as M, strands as S
+    from fakefur_mi.model import coat as coat_model
+    from fakefur_mi import strands as S
     from fakefur_mi.comb import write_ply
     v, f, n, _ = radial_grid()
     write_ply(str(tmp_path / 'grid.ply'), v, n, hair, f)
@@ -505,11 +507,11 @@ def strand_counts(tmp_path, hair, seed):
     l_loc = mi.warp.square_to_cosine_hemisphere(mi.Point2f(rng.random((2, m)).astype(np.float32)))
     keep = np.array(l_loc.z) > 0.2
     # every strand along each ray (one hair is 8e-4 wide at most)
-    count = S.crossings(hairs, np.array(si.p).T[keep], np.array(si.to_world(l_loc)).T[keep])
+    count = measure.crossings(hairs, np.array(si.p).T[keep], np.array(si.to_world(l_loc)).T[keep])
     p = grid.bsdf().fur_params(si, si.is_valid())
-    x = np.array(M.fur_coverage(l_loc, p))
+    x = np.array(coat_model.fur_coverage(l_loc, p))
     p.divergence = None
-    x_plain = np.array(M.fur_coverage(l_loc, p))
+    x_plain = np.array(coat_model.fur_coverage(l_loc, p))
     block = (np.floor((xy[:, 0] + 0.6) / 0.3) * 4 + np.floor((xy[:, 1] + 0.6) / 0.3)).astype(int)
     return count, x[keep], x_plain[keep], block[keep]
 

@@ -179,9 +179,9 @@ def test_beta_integral():
 
 def test_cos_power_integral_float32(variant_llvm_ad_rgb):
     """The plugin's B(p) (lgamma, then the asymptotic series) to 1e-5 in float32."""
-    from fakefur_mi import model
+    from fakefur_mi.model import core
     ps = np.concatenate([np.linspace(0, 40, 401), np.geomspace(40, 1e5, 200)])
-    got = np.array(model.cos_power_integral(mi.Float(ps.astype(np.float32))))
+    got = np.array(core.cos_power_integral(mi.Float(ps.astype(np.float32))))
     ref = np.array([beta_integral(float(np.float32(p))) for p in ps])
     assert np.max(np.abs(got / ref - 1)) < 1e-5
 

@@ -6,6 +6,7 @@ from the same parameters give them, load from XML and Python with one option, an
 stay differentiable.
 """
 
+import dataclasses
 import gc
 import math
 import re
@@ -17,9 +18,11 @@ import numpy as np
 import pytest
 
 import fakefur_mi
-from fakefur_mi import layer, model
+import measure
+from fakefur_mi import layer
 from fakefur_mi import strands as S
 from fakefur_mi.bsdfs.shell import STEEP
+from fakefur_mi.model import core, curved as curved_model, layer as layer_model
 from fakefur_mi.params import FakeFurError
 from fakefur_mi.scene import SceneError, load_scene
 
@@ -91,7 +94,7 @@ def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
     sv = np.array(mi.traverse(shell)['vertex_positions']).reshape(-1, 3)
     h = np.linalg.norm(sv - v, axis=1)
     # T = +y world: T.N = n_y where the hair points out of the skin, else the minimum
-    expect = 0.05 * np.maximum(n[:, 1], model.LAYER_TZ_MIN)
+    expect = 0.05 * np.maximum(n[:, 1], core.LAYER_TZ_MIN)
     assert np.allclose(h, expect, rtol=1e-3, atol=1e-6)
     assert np.allclose(np.array(mi.traverse(shell)['vertex_hair']), hair)
     spread = np.array(mi.traverse(shell)[layer.SPREAD])
@@ -229,11 +232,11 @@ def _chord_against_trace(kind, n=100000):
     hit, on_skin, _, d_ = bsdf._chord(si, on)
     entering = on & (dr.dot(si.n, d_) < 0.0)
     follow = bsdf.follow(si)
-    ref = bsdf.m_inner.ray_intersect(follow, entering)
-    alone = mi.load_dict({'type': 'scene', 'skin': bsdf.m_skin}).ray_intersect(follow, entering)
+    ref = bsdf.inner_scene.ray_intersect(follow, entering)
+    alone = mi.load_dict({'type': 'scene', 'skin': bsdf.skin}).ray_intersect(follow, entering)
     a = lambda x: np.array(x)
     return dict(on=a(entering), on_skin=a(on_skin), prim=a(hit.prim_index), t=a(hit.t),
-                ref_skin=a(ref.is_valid() & (ref.shape == bsdf.m_skin_ptr)), ref_t=a(ref.t),
+                ref_skin=a(ref.is_valid() & (ref.shape == mi.ShapePtr(bsdf.skin))), ref_t=a(ref.t),
                 alone_prim=a(alone.prim_index), alone_t=a(alone.t),
                 cos=np.abs(a(dr.dot(si.n, d_))))
 
@@ -337,12 +340,12 @@ def test_outline_coverage_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
                                   'skin': dict(shape, bsdf=coat())})
     rng = np.random.default_rng(1)
     d = rng.uniform(0.0, 0.95 * HEIGHT, 1_000_000)
-    o, sectors = layer.outline_rays(kind, radius, d, rng)
-    hit = layer.strand_hits(mi, strands, skin_scene, o).astype(np.float64)
-    alpha = layer.layer_opacity(mi, shell_of(scene), o)
+    o, sectors = measure.outline_rays(kind, radius, d, rng)
+    hit = measure.strand_hits(mi, strands, skin_scene, o).astype(np.float64)
+    alpha = measure.layer_opacity(mi, shell_of(scene), o)
     edges = np.linspace(0.0, 0.95 * HEIGHT, 20)
-    s_mean, s_err = layer.binned(d, hit, sectors, edges)
-    l_mean, _ = layer.binned(d, alpha, sectors, edges)
+    s_mean, s_err = measure.binned(d, hit, sectors, edges)
+    l_mean, _ = measure.binned(d, alpha, sectors, edges)
     assert np.all(np.abs(s_mean - l_mean) <= 3 * s_err), np.c_[s_mean, s_err, l_mean]
     # not trivially: the coverage falls from nearly 1 to about a half across the layer
     assert s_mean[0] > 0.95 and s_mean[-1] < 0.75
@@ -368,18 +371,18 @@ def test_over_curved_skin_the_layer_is_as_high_as_the_hairs_climb(variant_llvm_a
     t_z = 0.3 / math.hypot(1.0, 0.3)
     flat_h = length * t_z
     top = float(np.array(shells[True].bbox().max)[0]) - 1.0
-    assert top == pytest.approx(float(model.layer_top(mi.Float(length), mi.Float(t_z),
-                                                      mi.Float(1.0))[0]), rel=1e-4)
+    want = layer_model.layer_top(mi.Float(length), mi.Float(t_z), mi.Float(1.0))
+    assert top == pytest.approx(float(want[0]), rel=1e-4)
     assert top > 1.3 * flat_h
     rng = np.random.default_rng(1)
     d = rng.uniform(0.0, 0.95 * top, 1_000_000)
-    o, sectors = layer.outline_rays('sphere', 1.0, d, rng)
-    hit = layer.strand_hits(mi, strands, skin_scene, o).astype(np.float64)
+    o, sectors = measure.outline_rays('sphere', 1.0, d, rng)
+    hit = measure.strand_hits(mi, strands, skin_scene, o).astype(np.float64)
     edges = np.linspace(0.0, 0.95 * top, 20)
-    s_mean, s_err = layer.binned(d, hit, sectors, edges)
-    l_mean, _ = layer.binned(d, layer.layer_opacity(mi, shells[True], o), sectors, edges)
+    s_mean, s_err = measure.binned(d, hit, sectors, edges)
+    l_mean, _ = measure.binned(d, measure.layer_opacity(mi, shells[True], o), sectors, edges)
     assert np.all(np.abs(s_mean - l_mean) <= 3 * s_err), np.c_[s_mean, s_err, l_mean]
-    f_mean, _ = layer.binned(d, layer.layer_opacity(mi, shells[False], o), sectors, edges)
+    f_mean, _ = measure.binned(d, measure.layer_opacity(mi, shells[False], o), sectors, edges)
     above = edges[:-1] > 1.05 * flat_h
     assert np.all(f_mean[above] == 0.0) and s_mean[above].max() > 0.3
 
@@ -393,7 +396,7 @@ SKINS = {'sphere': ({'type': 'sphere', 'radius': 1.0}, 1.0),
 def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
     """The shadow of the hair that a chord meets: from points in the layer (at 0.5 and
     0.85 of its height) along L, the probability that the straight line passes the
-    strands against the layer's transmittance (model.layer_shadow), binned by L.N.
+    strands against the layer's transmittance (layer_model.layer_shadow), binned by L.N.
 
     - Where the line meets the skin the layer gives no light, and it gives some where
       the line passes the skin (on the sphere exactly, but for lines that graze it; on
@@ -430,15 +433,15 @@ def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
     si = skin_scene.ray_intersect(mi.Ray3f(mi.Point3f((root + u).astype(np.float32).T),
                                            mi.Vector3f((-u).astype(np.float32).T)))
     bsdf = shell.bsdf()
-    p = bsdf.m_coat.fur_params(si, True)
+    p = bsdf.coat.fur_params(si, True)
     frac = rng.choice([0.5, 0.85], n)
-    hair = model.LayerEnd(**dict(bsdf._end(si, p, True).__dict__,
-                                 z=mi.Float((frac * top).astype(np.float32))))
+    hair = dataclasses.replace(bsdf._end(si, p, True),
+                               z=mi.Float((frac * top).astype(np.float32)))
     w = rng.normal(size=(n, 3))
     w /= np.linalg.norm(w, axis=1, keepdims=True)
     l = mi.Vector3f(w.astype(np.float32).T)
-    kappa_l = dr.maximum(model.normal_curvature(si.to_local(l), p.curvature), 0.0)
-    shadow = np.array(model.layer_shadow(l, hair, kappa_l, p.hair_count))
+    kappa_l = dr.maximum(curved_model.normal_curvature(si.to_local(l), p.curvature), 0.0)
+    shadow = np.array(layer_model.layer_shadow(l, hair, kappa_l, p.hair_count))
     line = mi.Ray3f(mi.Point3f((root + u * (frac * top)[:, None]).astype(np.float32).T), l)
     passed = ~np.isfinite(np.array(strands.ray_intersect(line).t))
     on_skin = np.isfinite(np.array(skin_scene.ray_intersect(line).t))
@@ -449,8 +452,8 @@ def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
     edges = np.array([-0.6, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.4, 0.7, 1.0])
     for f in (0.5, 0.85):
         m = frac == f
-        s_mean, s_err = layer.binned(mu[m], passed[m].astype(np.float64), sector[m], edges)
-        l_mean, _ = layer.binned(mu[m], shadow[m], sector[m], edges)
+        s_mean, s_err = measure.binned(mu[m], passed[m].astype(np.float64), sector[m], edges)
+        l_mean, _ = measure.binned(mu[m], shadow[m], sector[m], edges)
         # optical depths, where the pass fraction is neither ~0 nor ~1
         ok = (s_mean > 0.05) & (s_mean < 0.95)
         ratio = np.log(l_mean[ok]) / np.log(s_mean[ok])
@@ -515,7 +518,7 @@ def layer_furnace(density_area, multiple_scattering, res=128):
     ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
     o = np.array([0.0, -4.5, 0.0])
     closest = np.linalg.norm(o + (-(ray @ o))[..., None] * ray, axis=-1)
-    top = float(model.layer_top(length, math.sqrt(0.5), 1.0))
+    top = float(layer_model.layer_top(length, math.sqrt(0.5), 1.0))
     return img, closest, top
 
 
@@ -526,7 +529,7 @@ def test_a_non_absorbing_layer_returns_all_light_in_a_white_furnace(variant_llvm
     layer of a coat that absorbs nothing return all the light, as the coat's own
     interior does, where the coat has multiple scattering (the layer's hair then gets
     the light that its single scattering loses to the layer's shadow and the skin:
-    model.layer_lost). By distance past the skin's outline, in quarters of the layer's
+    layer_model.layer_lost). By distance past the skin's outline, in quarters of the layer's
     height: within 4 % of 1 (measured 0.999-1.027; without it 0.22-0.74, the rim a dark
     line round a bright coat; the coat inside 1.003 and 1.033). Goldman's single
     scattering keeps losing it (0.26-0.84)."""
@@ -551,7 +554,7 @@ def test_the_layers_lost_light_in_a_scalar_variant(variant_scalar_rgb):
 
 
 def check_layer_lost():
-    """model.layer_lost against the integral it approximates, by a 400 x 800 midpoint
+    """layer_model.layer_lost against the integral it approximates, by a 400 x 800 midpoint
     grid over the sphere in float64 (numpy): from a hair at the height fraction z over
     flat skin, 1 - int_up |T x L| e^(-x(z) |T x L| / L.z) dL / int |T x L| dL, with x(z)
     the tapered hairs' coverage above z: within 0.005 (the 18-direction rule; measured
@@ -567,19 +570,19 @@ def check_layer_lost():
         t = np.array(t) / np.linalg.norm(t)
         tv = mi.Vector3f(*[float(c) for c in t])
         s_tl = np.linalg.norm(np.cross(L, t), axis=-1)
-        h = length * max(t[2], model.LAYER_TZ_MIN)
+        h = length * max(t[2], core.LAYER_TZ_MIN)
         for z in (0.05, 0.4, 0.9):
             above = (rb * (1 - z) + 0.5 * (rt - rb) * (1 - z * z)) / (0.5 * (rb + rt))
             up = L[..., 2] > 0
             trans = np.exp(-x_all * above * s_tl[up] / L[..., 2][up])
             want = 1.0 - (s_tl[up] * trans * dw[up]).sum() / (s_tl * dw).sum()
-            hair = model.LayerEnd(n=mi.Vector3f(0, 0, 1), t=tv, z=mi.Float(z * h),
-                                  top=mi.Float(h),
-                                  density=mi.Float(x_all / (length * (rb + rt))),
-                                  hair_area=mi.Float(length * (rb + rt)), length=mi.Float(length),
-                                  radius_base=mi.Float(rb), radius_tip=mi.Float(rt),
-                                  spread=mi.Float(1.0), kappa_t=mi.Float(0.0))
-            got = model.layer_lost(tv, [(1.0, hair)], mi.Float(0.0))
+            hair = layer_model.LayerEnd(
+                n=mi.Vector3f(0, 0, 1), t=tv, z=mi.Float(z * h), top=mi.Float(h),
+                density=mi.Float(x_all / (length * (rb + rt))),
+                hair_area=mi.Float(length * (rb + rt)), length=mi.Float(length),
+                radius_base=mi.Float(rb), radius_tip=mi.Float(rt), spread=mi.Float(1.0),
+                kappa_t=mi.Float(0.0))
+            got = layer_model.layer_lost(tv, [(1.0, hair)], mi.Float(0.0))
             assert float(np.ravel(got)[0]) == pytest.approx(want, abs=0.005), (t, x_all, z)
 
 
@@ -592,15 +595,15 @@ def test_chord_counts_the_hair_fields_divergence(variant_llvm_ad_rgb):
     t = t / dr.norm(t)
 
     def end(delta):  # both ends alike: the chord runs along the flat layer's top
-        return model.LayerEnd(t=t, n=mi.Vector3f(0, 0, 1), density=mi.Float(3000.0),
-                              hair_area=mi.Float(0.3 * 6e-4), length=mi.Float(0.3),
-                              radius_base=mi.Float(4e-4), radius_tip=mi.Float(2e-4),
-                              spread=mi.Float(1.0), kappa_t=mi.Float(0.0),
-                              divergence=None if delta is None else mi.Float(delta))
+        return layer_model.LayerEnd(
+            t=t, n=mi.Vector3f(0, 0, 1), density=mi.Float(3000.0),
+            hair_area=mi.Float(0.3 * 6e-4), length=mi.Float(0.3), radius_base=mi.Float(4e-4),
+            radius_tip=mi.Float(2e-4), spread=mi.Float(1.0), kappa_t=mi.Float(0.0),
+            divergence=None if delta is None else mi.Float(delta))
     d = mi.Vector3f(0.6, -0.8, 0.0)
-    tau0, _ = model.layer_chord(d, end(None), end(None), mi.Float(0.5))
+    tau0, _ = layer_model.layer_chord(d, end(None), end(None), mi.Float(0.5))
     for delta in (0.5, -0.4, 5.0):
-        tau, hairs = model.layer_chord(d, end(delta), end(delta), mi.Float(0.5))
+        tau, hairs = layer_model.layer_chord(d, end(delta), end(delta), mi.Float(0.5))
         want = max(1.0 - delta * 0.3, 0.0)
         assert float(tau[0]) == pytest.approx(want * float(tau0[0]), rel=1e-5, abs=1e-9), delta
         assert all(float(h.divergence[0]) == pytest.approx(delta) for _, h in hairs)
@@ -615,8 +618,8 @@ def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
     t = np.array(TANGENT) / np.linalg.norm(TANGENT)
     wv = mi.Vector3f(w.astype(np.float32))
     tv = mi.Vector3f(*[float(c) for c in t])
-    sigma = model.layer_extinction(wv, tv, 2.0, 0.15, 0.3)
-    x = model.coverage(wv, tv, 2.0, 0.15)
+    sigma = layer_model.layer_extinction(wv, tv, 2.0, 0.15, 0.3)
+    x = core.coverage(wv, tv, 2.0, 0.15)
     h = 0.3 * t[2]
     assert np.allclose(np.array(sigma) * h / w[2], np.array(x), rtol=1e-5)
 
@@ -629,7 +632,7 @@ def test_hair_events_sample_as_eval_and_pdf_say(variant_llvm_ad_rgb):
     n = 20000
     rng = np.random.default_rng(4)
     d = rng.uniform(0.05, 0.9, n) * HEIGHT
-    o, _ = layer.outline_rays('sphere', 1.0, d, rng)
+    o, _ = measure.outline_rays('sphere', 1.0, d, rng)
     ray = mi.Ray3f(mi.Point3f(o.astype(np.float32).T), mi.Vector3f(0, 1, 0))
     si = mi.load_dict({'type': 'scene', 's': shell}).ray_intersect(ray)
     bsdf = shell.bsdf()
@@ -780,7 +783,7 @@ def test_scalar_variant_renders_the_layer(variant_scalar_rgb, kind, tmp_path):
             tangent_space='world', length=0.05, curved=True)}
         scene = fakefur_mi.load_dict(d)
         skin = next(s for s in scene.shapes() if s.id() == 'ball')
-        assert skin.bsdf().m_divergence is not None
+        assert skin.bsdf().has_divergence
     else:
         scene = fakefur_mi.load_dict(cow_scene(8) if kind == 'mesh' else
                                      sphere_scene(coat(), res=8))
@@ -816,7 +819,7 @@ def test_a_layered_scene_is_freed_after_a_gradient_through_it(variant_llvm_ad_rg
     dr.backward(dr.sum(mi.render(scene, params, spp=2, seed=1), axis=None))
     assert float(dr.grad(params[key])[0]) != 0.0
     shell = shell_of(scene).bsdf()
-    refs = [weakref.ref(shell), weakref.ref(shell.m_coat)]
+    refs = [weakref.ref(shell), weakref.ref(shell.coat)]
     del scene, params, shell
     gc.collect()
     assert [r() for r in refs] == [None, None]

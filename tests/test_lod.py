@@ -100,7 +100,7 @@ def test_density_is_split_between_strands_and_fake_fur(variant_llvm_ad_rgb, tmp_
     # the texture: (1 - w) D where the coat reads it
     loaded = mi.load_dict(hybrid)
     ball = next(s for s in loaded.shapes() if s.id() == 'ball')
-    tex = ball.bsdf().m_textures['density']
+    tex = ball.bsdf().texture('density')
     si = dr.zeros(mi.SurfaceInteraction3f, 1000)
     q = p[:1000].astype(np.float32)
     si.p = mi.Point3f(q.T)
@@ -146,7 +146,7 @@ def test_a_path_at_the_outline_meets_the_full_coat(variant_llvm_ad_rgb, tmp_path
     skin point; taking w at the skin point alone leaves out a tenth of it or more
     below |N.V| = 0.2."""
     import fakefur_mi
-    from fakefur_mi import model
+    from fakefur_mi.model import coat as coat_model, split
     from fakefur_mi import strands as S
     d = scene(4.5, res=128)
     d['ball']['bsdf']['curved'] = True
@@ -175,8 +175,8 @@ def test_a_path_at_the_outline_meets_the_full_coat(variant_llvm_ad_rgb, tmp_path
                          str(tmp_path / 'ball_lod_tangents.npy'))
     valid = skin.is_valid()
     p = ball.bsdf().fur_params(skin, valid)
-    along = np.array(model.fur_opacity(skin.wi, model.with_density(p, p.lod.fake(skin.wi))))
-    point = np.array(model.fur_opacity(skin.wi, p))  # p.density: (1 - w) D at the point
+    along = np.array(coat_model.fur_opacity(skin.wi, split.with_density(p, p.lod.fake(skin.wi))))
+    point = np.array(coat_model.fur_opacity(skin.wi, p))  # p.density: (1 - w) D at the point
     e = np.array([0.0, -4.5, 0.0])[None, :] - np.array(skin.p).T  # to the camera
     nv = np.sum(np.array(skin.sh_frame.n).T * e, axis=1) / np.linalg.norm(e, axis=1)
     ok = np.array(valid)
@@ -199,7 +199,7 @@ def test_the_split_coats_hair_makes_up_for_the_strands_shadow(variant_llvm_ad_rg
     the strands' exp(-x_s(L)), sees 1 - s alpha(L) of the full coat over that (at least
     STRAND_SHADOW_MIN): against the float64 twin's curved coverage."""
     import fakefur_numpy as F
-    from fakefur_mi import model
+    from fakefur_mi.model import coat as coat_model, core, split
     coat = dict(density=DENSITY, length=LENGTH, radius_base=RB, radius_tip=RT)
     tangent, k = (1.0, 1.0, 3.0), (1.0, 0.0, 1.0)
     rng = np.random.default_rng(5)
@@ -212,12 +212,12 @@ def test_the_split_coats_hair_makes_up_for_the_strands_shadow(variant_llvm_ad_rg
 
     e, l = dirs(), dirs()
     share = lambda v: 0.3 + 0.5 * v  # noqa: E731  (the fake share, any function of v.z)
-    p = model.FurParams()
+    p = core.FurParams()
     for name, value in coat.items():
         setattr(p, name, mi.Float(value))
-    p.hair_area = model.hair_area(p.length, p.radius_base, p.radius_tip)
+    p.hair_area = core.hair_area(p.length, p.radius_base, p.radius_tip)
     p.hair_count = mi.Float(0.0)
-    p.tangent = model.reference_tangent(mi.Vector3f(*tangent))
+    p.tangent = core.reference_tangent(mi.Vector3f(*tangent))
     p.curvature = tuple(mi.Float(c) for c in k)
     for name, value in (('kd', 0.4), ('ks', 0.3), ('exponent', 20.0), ('kd_skin', 0.7),
                         ('shadow', 0.5), ('reflect', 1.0), ('transmit', 1.0),
@@ -227,14 +227,14 @@ def test_the_split_coats_hair_makes_up_for_the_strands_shadow(variant_llvm_ad_rg
     p.hair_color = mi.Color3f(0.6, 0.3, 0.2)
     p.skin_color = mi.Color3f(1.0, 0.5, 0.5)
     p.specular_color = mi.Color3f(1.0)
-    p.lod = model.Share(lambda v: DENSITY * share(v.z), DENSITY)
+    p.lod = split.Share(lambda v: DENSITY * share(v.z), DENSITY)
     ev, lv = (mi.Vector3f(x.T.astype(np.float32)) for x in (e, l))
-    diffuse, glossy = model.eval_lobes(ev, lv, p)
+    diffuse, glossy = coat_model.eval_lobes(ev, lv, p)
     # the same coat with its E share as a plain density: its hair's shadow is
     # 1 - s alpha(L) of that density, and its glossy lobe differs only by the shadow
-    plain = model.with_density(p, DENSITY * share(ev.z))
-    del plain.lod
-    _, glossy_plain = model.eval_lobes(ev, lv, plain)
+    plain = split.with_density(p, DENSITY * share(ev.z))
+    plain.lod = None
+    _, glossy_plain = coat_model.eval_lobes(ev, lv, plain)
     lit = np.array(glossy_plain)[0] > 1e-9  # where the specular cone reaches
     assert lit.mean() > 0.5
     ratio = np.array(glossy)[0][lit] / np.array(glossy_plain)[0][lit]
@@ -244,14 +244,14 @@ def test_the_split_coats_hair_makes_up_for_the_strands_shadow(variant_llvm_ad_rg
     x_l = F.curved_coverage(l, t, prm, np.maximum(F.normal_curvature(l, k), 0.0), k)
     x_e = F.curved_coverage(e, t, prm, np.maximum(F.normal_curvature(e, k), 0.0), k)
     se, sl = share(e[:, 2]), share(l[:, 2])
-    strands = np.maximum(np.exp(-(1 - sl) * x_l), model.STRAND_SHADOW_MIN)
+    strands = np.maximum(np.exp(-(1 - sl) * x_l), coat_model.STRAND_SHADOW_MIN)
     expect = (1 - 0.5 * (1 - np.exp(-x_l))) / strands / (1 - 0.5 * (1 - np.exp(-se * x_l)))
     np.testing.assert_allclose(ratio, expect[lit], rtol=2e-3)
-    assert np.mean(strands > model.STRAND_SHADOW_MIN) > 0.5
+    assert np.mean(strands > coat_model.STRAND_SHADOW_MIN) > 0.5
     # the skin: (1 - alpha(E)) and (1 - alpha(L)) of the fake fur's own shares
-    p_skin = model.with_density(p, p.density)
+    p_skin = split.with_density(p, p.density)
     p_skin.kd = mi.Float(0.0)
-    diffuse_skin, _ = model.eval_lobes(ev, lv, p_skin)
+    diffuse_skin, _ = coat_model.eval_lobes(ev, lv, p_skin)
     skin = (np.exp(-se * x_e) * np.exp(-sl * x_l) * 0.7 * l[:, 2] / math.pi)[:, None] \
         * np.array([1.0, 0.5, 0.5])
     np.testing.assert_allclose(np.array(diffuse_skin).T, skin, rtol=2e-3, atol=1e-7)

@@ -218,7 +218,7 @@ def test_the_closeup_has_the_fur_layer_with_table1s_coat(variant_llvm_ad_rgb):
     shells = [s for s in scene.shapes() if s.id().endswith('_shell')]
     assert len(shells) == 1 and 'Volumetric' in str(scene.integrator())
     dog = next(s for s in scene.shapes() if s.id() == 'dog')
-    assert dog.bsdf().m_curved and shells[0].face_count() == dog.face_count()
+    assert dog.bsdf().curved and shells[0].face_count() == dog.face_count()
     # the shell stands past the skin (the tips of hairs 0.3 long, lifted 11 degrees)
     grow = np.array(shells[0].bbox().max) - np.array(dog.bbox().max)
     assert np.all(grow > 0.02) and np.all(grow < dachshund.HAIR_LENGTH)

@@ -8,6 +8,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+import measure
 from fakefur_numpy import DEFAULTS, alpha, eval_strand, eval_strand_fibre, longitudinal_lobe
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -97,7 +98,7 @@ def test_opacity_matches_geometry(strands, tmp_path, density, tangent):
             v = np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
             if np.linalg.norm(np.cross(v, t)) < 0.3:
                 continue  # nearly end-on: the caps, not the hair, make the silhouette
-            f, se = strands.measured_coverage(scene, v, half_region, 200000, seed=theta + phi)
+            f, se = measure.measured_coverage(scene, v, half_region, 200000, seed=theta + phi)
             a = alpha(v[None], t, prm)[0]          # MODEL.md
             x = -math.log(1 - a)
             x_caps = density * caps / v[2]
@@ -320,7 +321,7 @@ def test_crossings_counts_every_strand_along_a_ray(variant_llvm_ad_rgb, tmp_path
                                                  'filename': str(path)}})
     o = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.5], [0.35, 0.0, 0.0]])
     d = np.tile([1.0, 0.0, 0.0], (3, 1))
-    np.testing.assert_array_equal(S.crossings(scene, o, d), [3, 0, 2])
-    np.testing.assert_array_equal(S.crossings(scene, o, d, most=3), [3, 0, 2])
+    np.testing.assert_array_equal(measure.crossings(scene, o, d), [3, 0, 2])
+    np.testing.assert_array_equal(measure.crossings(scene, o, d, most=3), [3, 0, 2])
     with pytest.raises(ValueError, match='more than 2 strands'):
-        S.crossings(scene, o, d, most=2)
+        measure.crossings(scene, o, d, most=2)

@@ -126,7 +126,7 @@ fur hides a fraction alpha(E) of the skin seen from the viewer and alpha(L) of
 the skin seen from the light; the hair itself is shaded with Kajiya-Kay diffuse
 and highlight terms, weighted for back- versus forward-scattering and darkened
 by hair-on-hair shadows. The formulas are those of MODEL.md, in
-:py:mod:`fakefur_mi.model`. The BSDF is one-sided and, as in Goldman, not
+:py:mod:`fakefur_mi.model.core`. The BSDF is one-sided and, as in Goldman, not
 reciprocal; it has a diffuse component (skin and hair diffuse, index 0) and a
 glossy one (the hair highlight, index 1), and importance-samples a mixture of a
 cosine lobe and the highlight cone.
@@ -162,9 +162,13 @@ import difflib
 import re
 
 import drjit as dr
+import mitsuba as mi
 
-from .. import model
+from . import variant_class
 from ..llvm import check_llvm
+from ..model import coat
+from ..model.core import TINY, FurParams, comb_tangent, hair_area, reference_tangent
+from ..model.split import Share
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE,
                       FLOAT_PARAMS, GEOMETRY_PARAMS, LAYER_HEIGHT_PARAMS, FakeFurError,
@@ -312,335 +316,422 @@ def inactive(active):
     return isinstance(active, bool) and not active
 
 
-def make_fakefur_class(mi):
-    """Build the ``fakefur`` BSDF class for the active Mitsuba variant."""
+def is_coat(bsdf):
+    """Whether ``bsdf`` is a ``fakefur`` coat (of any variant)."""
+    return getattr(bsdf, 'is_fur_coat', False) is True
 
-    class FakeFur(mi.BSDF):
-        # Anisotropic: the value turns with the tangent T; NonSymmetric: alpha(E) and
-        # alpha(L) enter differently (not reciprocal). Mitsuba's hair BSDF sets both
-        # for the same reasons.
-        FLAGS_COMMON = (mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic
-                        | mi.BSDFFlags.NonSymmetric)
-        FLAGS_DIFFUSE = mi.BSDFFlags.DiffuseReflection | FLAGS_COMMON
-        FLAGS_GLOSSY = mi.BSDFFlags.GlossyReflection | FLAGS_COMMON
 
-        def __init__(self, props):
-            mi.BSDF.__init__(self, props)
-            check_llvm(mi.variant())
-            check_known(props.keys())
+class FakeFurBSDF:
+    """The methods of the ``fakefur`` BSDF; :func:`make_fakefur_class` makes them a
+    subclass of the active variant's ``mi.BSDF``."""
 
-            self.m_textures = {name: color_texture(mi, props, name) for name in COLOR_PARAMS}
+    is_fur_coat = True
 
-            geometry = [n for n in GEOMETRY_PARAMS if n in props]
-            if geometry and 'hair_area' in props:
-                raise FakeFurError('fakefur: give either "hair_area" or "length", '
-                                   '"radius_base" and "radius_tip", not both')
-            if geometry and len(geometry) != len(GEOMETRY_PARAMS):
-                missing = [n for n in GEOMETRY_PARAMS if n not in geometry]
-                raise FakeFurError('fakefur: "length", "radius_base" and "radius_tip" '
-                                   'go together; missing ' +
-                                   ', '.join(f'"{n}"' for n in missing))
-            self.m_use_geometry = bool(geometry)
+    # -- loading, one function per group of properties -----------------------
 
-            self.m_multiple_scattering = bool(props.get('multiple_scattering',
-                                                        DEFAULT_MULTIPLE_SCATTERING))
-            # the fur layer past the skin: grown by the loaders (fakefur_mi.layer), which
-            # set m_layer_grown; a later change of its height is warned about once
-            self.m_shell = bool(props.get('shell', False))
-            self.m_layer_grown = self.m_layer_warned = False
-            self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
-            check_tangent_space(self.m_tangent_space)
-            if 'lift' in props and self.m_tangent_space != 'comb':
-                raise FakeFurError('fakefur: "lift" applies only with tangent_space "comb" '
-                                   f'(this one is "{self.m_tangent_space}")')
+    def __init__(self, props):
+        mi.BSDF.__init__(self, props)
+        check_llvm(mi.variant())
+        check_known(props.keys())
+        self._load_options(props)
+        self._load_textures(props)
+        self._load_hair_count(props)
+        self._load_tangent(props)
+        self._load_skin_shape(props)
+        self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
+        self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
 
-            for name in FLOAT_PARAMS:
-                if name in GEOMETRY_PARAMS and not self.m_use_geometry:
-                    continue
-                if name == 'hair_area' and self.m_use_geometry:
-                    continue
-                if name == 'lift' and self.m_tangent_space != 'comb':
-                    continue
-                self.m_textures[name] = float_texture(mi, props, name)
+    def _load_options(self, props):
+        """The hair's geometry or its area, multiple scattering, the layer, the
+        tangent's space."""
+        geometry = [n for n in GEOMETRY_PARAMS if n in props]
+        if geometry and 'hair_area' in props:
+            raise FakeFurError('fakefur: give either "hair_area" or "length", '
+                               '"radius_base" and "radius_tip", not both')
+        if geometry and len(geometry) != len(GEOMETRY_PARAMS):
+            missing = [n for n in GEOMETRY_PARAMS if n not in geometry]
+            raise FakeFurError('fakefur: "length", "radius_base" and "radius_tip" '
+                               'go together; missing ' +
+                               ', '.join(f'"{n}"' for n in missing))
+        self.m_use_geometry = bool(geometry)
+        self.m_multiple_scattering = bool(props.get('multiple_scattering',
+                                                    DEFAULT_MULTIPLE_SCATTERING))
+        # the fur layer past the skin: grown by the loaders (fakefur_mi.layer), which
+        # call mark_layer_grown; a later change of its height is warned about once
+        self.m_shell = bool(props.get('shell', False))
+        self.m_layer_grown = self.m_layer_warned = False
+        self.m_tangent_space = props.get('tangent_space', DEFAULT_TANGENT_SPACE)
+        check_tangent_space(self.m_tangent_space)
+        if 'lift' in props and self.m_tangent_space != 'comb':
+            raise FakeFurError('fakefur: "lift" applies only with tangent_space "comb" '
+                               f'(this one is "{self.m_tangent_space}")')
 
-            cos_lo = texture_range(mi, self.m_textures['surface_cos_min'])
-            cos_hi = texture_range(mi, self.m_textures['surface_cos_max'])
-            if cos_lo is not None and cos_hi is not None:
-                check_surface_cos(cos_lo[1], cos_hi[0])
+    def _load_textures(self, props):
+        """The colour and float textures that the coat's options use, range-checked."""
+        self.m_textures = {name: color_texture(mi, props, name) for name in COLOR_PARAMS}
+        for name in FLOAT_PARAMS:
+            if name in GEOMETRY_PARAMS and not self.m_use_geometry:
+                continue
+            if name == 'hair_area' and self.m_use_geometry:
+                continue
+            if name == 'lift' and self.m_tangent_space != 'comb':
+                continue
+            self.m_textures[name] = float_texture(mi, props, name)
+        cos_lo = texture_range(mi, self.m_textures['surface_cos_min'])
+        cos_hi = texture_range(mi, self.m_textures['surface_cos_max'])
+        if cos_lo is not None and cos_hi is not None:
+            check_surface_cos(cos_lo[1], cos_hi[0])
 
-            n = props.get('hair_count', DEFAULT_HAIR_COUNT)
-            check_hair_count(float(n))
-            # scalar variants: Mitsuba's traversal takes Dr.Jit arrays only, not floats
-            self.m_scalar = mi.Float is float
-            if not self.m_scalar:
-                keep_a_second_bsdf(mi)
-            self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
-                                 else dr.opaque(mi.Float, float(n)))
+    def _load_hair_count(self, props):
+        n = props.get('hair_count', DEFAULT_HAIR_COUNT)
+        check_hair_count(float(n))
+        # scalar variants: Mitsuba's traversal takes Dr.Jit arrays only, not floats
+        self.m_scalar = mi.Float is float
+        if not self.m_scalar:
+            keep_a_second_bsdf(mi)
+        self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
+                             else dr.opaque(mi.Float, float(n)))
 
-            self.m_tangent, self.m_tangent_tex = vector_param(mi, props, 'tangent',
-                                                              DEFAULT_TANGENT)
-            self.m_tangent_attribute = (None if self.m_tangent_tex is None else
-                                        check_tangent_texture(mi, self.m_tangent_tex,
-                                                              self.m_tangent_space))
-            # curved skin (docs/MODEL.md): the world-space shape operator, or None (flat)
-            self.m_curved = bool(props.get('curved', False))
-            self.m_curvature = None
-            self.m_curvature_given = 'curvature' in props or 'curvature_shear' in props
-            if self.m_curvature_given:
-                self.set_curvature(*(vector_param(mi, props, name, (0.0, 0.0, 0.0))
-                                     for name in ('curvature', 'curvature_shear')))
-            # the hair field's divergence over curved skin (docs/MODEL.md), or None
-            self.m_divergence = None
-            self.m_divergence_given = 'hair_divergence' in props
-            if self.m_divergence_given:
-                if not (self.m_curved or self.m_curvature_given):
-                    raise FakeFurError('fakefur: "hair_divergence" counts the hairs over '
-                                       'curved skin: give "curved" true or "curvature" too')
-                self.set_divergence(props.get_texture('hair_divergence', 0.0))
+    def _load_tangent(self, props):
+        self.m_tangent, self.m_tangent_tex = vector_param(mi, props, 'tangent',
+                                                          DEFAULT_TANGENT)
+        self.m_tangent_attribute = (None if self.m_tangent_tex is None else
+                                    check_tangent_texture(mi, self.m_tangent_tex,
+                                                          self.m_tangent_space))
 
-            self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
-            self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+    def _load_skin_shape(self, props):
+        """Curved skin (docs/MODEL.md): the world-space shape operator, or None (flat),
+        and the hair field's divergence over it, or None."""
+        self.m_curved = bool(props.get('curved', False))
+        self.m_curvature = None
+        self.m_curvature_given = 'curvature' in props or 'curvature_shear' in props
+        if self.m_curvature_given:
+            self.set_curvature(*(vector_param(mi, props, name, (0.0, 0.0, 0.0))
+                                 for name in ('curvature', 'curvature_shear')))
+        self.m_divergence = None
+        self.m_divergence_given = 'hair_divergence' in props
+        if self.m_divergence_given:
+            if not (self.m_curved or self.m_curvature_given):
+                raise FakeFurError('fakefur: "hair_divergence" counts the hairs over '
+                                   'curved skin: give "curved" true or "curvature" too')
+            self.set_divergence(props.get_texture('hair_divergence', 0.0))
 
-        def set_curvature(self, diagonal, shear):
-            """Give the skin's shape operator: ``diagonal`` (K_xx, K_yy, K_zz) and
-            ``shear`` (K_yz, K_xz, K_xy), each a (vector, texture) pair as
-            vector_param returns (the loaders call this for ``curved``)."""
-            if not self.m_use_geometry:
-                raise FakeFurError('fakefur: "curvature" needs the layer\'s height, from '
-                                   'the hair length: give "length", "radius_base" and '
-                                   '"radius_tip" instead of "hair_area"')
-            for name, (_, tex) in zip(('curvature', 'curvature_shear'), (diagonal, shear)):
-                if tex is not None and tex.class_name() != 'MeshAttribute':
-                    check_three_channels(mi, tex, name)
-            self.m_curvature = (diagonal, shear)
+    # -- the coat's interface to the loaders, the layer, the fit and the view --
 
-        def set_divergence(self, tex):
-            """Give the hair field's divergence (a float texture, 1 / scene units),
-            which the coat uses over curved skin (the loaders call this for ``curved``
-            coats whose hair direction is a world-space mesh attribute)."""
-            if not self.m_use_geometry:
-                raise FakeFurError('fakefur: "hair_divergence" needs the hair length: give '
-                                   '"length", "radius_base" and "radius_tip" instead of '
-                                   '"hair_area"')
-            self.m_divergence = tex
+    @property
+    def has_hair_geometry(self):
+        """Whether the coat gives the hair's length and radii (the layer and curved
+        skin need them) rather than its area."""
+        return self.m_use_geometry
 
-        def check_shape(self, shape):
-            """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
-            name = self.m_tangent_attribute
-            if name is None or shape.has_attribute(name):
-                return
-            have = mesh_attributes(mi, shape)
-            raise FakeFurError(
-                f'fakefur: the tangent reads the mesh attribute "{name}", which '
-                f'{shape_name(shape)} does not have; it has ' +
-                (', '.join(f'"{a}"' for a in have) if have else 'none') +
-                (f' (did you mean "{close}"?)' if (close := nearest(name, have)) else ''))
+    def has_texture(self, name):
+        """Whether the coat reads parameter ``name`` (a texture) with its options."""
+        return name in self.m_textures
 
-        # -- parameters ----------------------------------------------------
+    def texture(self, name):
+        """The texture of parameter ``name`` (KeyError where the coat has none)."""
+        return self.m_textures[name]
 
-        def traverse(self, callback):
-            for name, tex in self.m_textures.items():
-                callback.put(name, tex, mi.ParamFlags.Differentiable)
-            callback.put('tangent', self.m_tangent_tex if self.m_tangent_tex is not None
-                         else self.m_tangent, mi.ParamFlags.Differentiable)
-            callback.put('hair_count', self.m_hair_count, mi.ParamFlags.NonDifferentiable)
-            if self.m_curvature is not None:
-                for name, (value, tex) in zip(('curvature', 'curvature_shear'),
-                                              self.m_curvature):
-                    callback.put(name, tex if tex is not None else value,
-                                 mi.ParamFlags.NonDifferentiable)
-            if self.m_divergence is not None:
-                callback.put('hair_divergence', self.m_divergence,
+    @property
+    def multiple_scattering(self):
+        """Whether the coat adds the multiply scattered light (``multiple_scattering``)."""
+        return self.m_multiple_scattering
+
+    @property
+    def wants_layer(self):
+        """Whether the coat asks for the fur layer past the skin (``shell``)."""
+        return self.m_shell
+
+    @property
+    def layer_grown(self):
+        """Whether a loader has grown this coat's fur layer."""
+        return self.m_layer_grown
+
+    def mark_layer_grown(self):
+        """Said by the loaders once the layer is grown: its height is fixed from then
+        on, and a change of LAYER_HEIGHT_PARAMS is warned about."""
+        self.m_layer_grown = True
+
+    @property
+    def wants_curvature(self):
+        """Whether the loaders are to measure the skin's curvature for this coat
+        (``curved`` true, no ``curvature`` given)."""
+        return self.m_curved and not self.m_curvature_given
+
+    @property
+    def curved(self):
+        """Whether the coat asks for curved skin (``curved``)."""
+        return self.m_curved
+
+    @property
+    def has_divergence(self):
+        """Whether the coat counts the hair field's divergence (given or measured)."""
+        return self.m_divergence is not None
+
+    @property
+    def divergence_given(self):
+        """Whether ``hair_divergence`` was given (the loaders then measure none)."""
+        return self.m_divergence_given
+
+    @property
+    def tangent_space(self):
+        return self.m_tangent_space
+
+    @property
+    def tangent_attribute(self):
+        """The mesh attribute that the tangent reads, or None."""
+        return self.m_tangent_attribute
+
+    def set_curvature(self, diagonal, shear):
+        """Give the skin's shape operator: ``diagonal`` (K_xx, K_yy, K_zz) and
+        ``shear`` (K_yz, K_xz, K_xy), each a (vector, texture) pair as
+        vector_param returns (the loaders call this for ``curved``)."""
+        if not self.m_use_geometry:
+            raise FakeFurError('fakefur: "curvature" needs the layer\'s height, from '
+                               'the hair length: give "length", "radius_base" and '
+                               '"radius_tip" instead of "hair_area"')
+        for name, (_, tex) in zip(('curvature', 'curvature_shear'), (diagonal, shear)):
+            if tex is not None and tex.class_name() != 'MeshAttribute':
+                check_three_channels(mi, tex, name)
+        self.m_curvature = (diagonal, shear)
+
+    def set_divergence(self, tex):
+        """Give the hair field's divergence (a float texture, 1 / scene units),
+        which the coat uses over curved skin (the loaders call this for ``curved``
+        coats whose hair direction is a world-space mesh attribute)."""
+        if not self.m_use_geometry:
+            raise FakeFurError('fakefur: "hair_divergence" needs the hair length: give '
+                               '"length", "radius_base" and "radius_tip" instead of '
+                               '"hair_area"')
+        self.m_divergence = tex
+
+    def check_shape(self, shape):
+        """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
+        name = self.m_tangent_attribute
+        if name is None or shape.has_attribute(name):
+            return
+        have = mesh_attributes(mi, shape)
+        raise FakeFurError(
+            f'fakefur: the tangent reads the mesh attribute "{name}", which '
+            f'{shape_name(shape)} does not have; it has ' +
+            (', '.join(f'"{a}"' for a in have) if have else 'none') +
+            (f' (did you mean "{close}"?)' if (close := nearest(name, have)) else ''))
+
+    # -- parameters ----------------------------------------------------
+
+    def traverse(self, callback):
+        for name, tex in self.m_textures.items():
+            callback.put(name, tex, mi.ParamFlags.Differentiable)
+        callback.put('tangent', self.m_tangent_tex if self.m_tangent_tex is not None
+                     else self.m_tangent, mi.ParamFlags.Differentiable)
+        callback.put('hair_count', self.m_hair_count, mi.ParamFlags.NonDifferentiable)
+        if self.m_curvature is not None:
+            for name, (value, tex) in zip(('curvature', 'curvature_shear'),
+                                          self.m_curvature):
+                callback.put(name, tex if tex is not None else value,
                              mi.ParamFlags.NonDifferentiable)
+        if self.m_divergence is not None:
+            callback.put('hair_divergence', self.m_divergence,
+                         mi.ParamFlags.NonDifferentiable)
 
-        def parameters_changed(self, keys=[]):
-            moved = [k for k in LAYER_HEIGHT_PARAMS if k in keys]
-            if self.m_layer_grown and moved and not self.m_layer_warned:
-                self.m_layer_warned = True
-                mi.Log(mi.LogLevel.Warn,
-                       f'fakefur: "{moved[0]}" changed, but the fur layer ("shell") stays at '
-                       'the height it was grown at when the scene loaded: load the scene '
-                       'again to grow it anew')
-            if 'hair_count' in keys or not keys:
-                if self.m_scalar:
-                    check_hair_count(float(self.m_hair_count[0]))
-                else:
-                    check_hair_count(float(dr.slice(self.m_hair_count)))
-                    dr.make_opaque(self.m_hair_count)
-            if self.m_tangent is not None and ('tangent' in keys or not keys):
-                dr.make_opaque(self.m_tangent)
-            for name, (value, _) in zip(('curvature', 'curvature_shear'),
-                                        self.m_curvature or ()):
-                if value is not None and (name in keys or not keys):
-                    dr.make_opaque(value)
-
-        def fur_params(self, si, active):
-            """The textures' values at si (a namespace that model.eval_lobes reads);
-            the fur layer (fakefur_shell) reads its hair here too."""
-            tx = self.m_textures
-            p = model.FurParams()
-            p.hair_color = tx['hair_color'].eval(si, active)
-            p.skin_color = tx['skin_color'].eval(si, active)
-            p.specular_color = tx['specular_color'].eval(si, active)
-            for name in ('kd', 'ks', 'exponent', 'kd_skin', 'density', 'shadow',
-                         'reflect', 'transmit', 'surface_attenuation',
-                         'surface_cos_min', 'surface_cos_max'):
-                setattr(p, name, tx[name].eval_1(si, active))
-            if self.m_use_geometry:
-                self._geometry(p, si, active)
+    def parameters_changed(self, keys=[]):
+        moved = [k for k in LAYER_HEIGHT_PARAMS if k in keys]
+        if self.m_layer_grown and moved and not self.m_layer_warned:
+            self.m_layer_warned = True
+            mi.Log(mi.LogLevel.Warn,
+                   f'fakefur: "{moved[0]}" changed, but the fur layer ("shell") stays at '
+                   'the height it was grown at when the scene loaded: load the scene '
+                   'again to grow it anew')
+        if 'hair_count' in keys or not keys:
+            if self.m_scalar:
+                check_hair_count(float(self.m_hair_count[0]))
             else:
-                p.hair_area = tx['hair_area'].eval_1(si, active)
-            p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
-            p.multiple_scattering = self.m_multiple_scattering
-            p.tangent = self._tangent(si, active)
-            self._skin_shape(p, si, active)
-            if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
-                p.lod = model.Share(lambda v: tx['density'].along_path(si, p, v, active),
-                                    tx['density'].m_density)
-            return p
+                check_hair_count(float(dr.slice(self.m_hair_count)))
+                dr.make_opaque(self.m_hair_count)
+        if self.m_tangent is not None and ('tangent' in keys or not keys):
+            dr.make_opaque(self.m_tangent)
+        for name, (value, _) in zip(('curvature', 'curvature_shear'),
+                                    self.m_curvature or ()):
+            if value is not None and (name in keys or not keys):
+                dr.make_opaque(value)
 
-        def _curvature(self, si, active):
-            """(k_xx, k_xy, k_yy): the world-space shape operator in si's shading frame."""
-            d, o = (value if tex is None else mi.Vector3f(tex.eval_3(si, active))
-                    for value, tex in self.m_curvature)
-
-            def apply(a):  # K a, K symmetric with diagonal d and (K_yz, K_xz, K_xy) = o
-                return mi.Vector3f(d.x * a.x + o.z * a.y + o.y * a.z,
-                                   o.z * a.x + d.y * a.y + o.x * a.z,
-                                   o.y * a.x + o.x * a.y + d.z * a.z)
-            s, t = si.sh_frame.s, si.sh_frame.t
-            ks = apply(s)
-            return dr.dot(s, ks), dr.dot(t, ks), dr.dot(t, apply(t))
-
-        def layer_params(self, si, active):
-            """What the fur layer needs at si: density, the geometry trio and hair_area,
-            tangent (the coat has the trio: the layer is refused without it), and the
-            skin's curvature and the hair field's divergence where the coat has them."""
-            p = model.FurParams()
-            p.density = self.m_textures['density'].eval_1(si, active)
+    def fur_params(self, si, active):
+        """The textures' values at si (what model.coat.eval_lobes reads);
+        the fur layer (fakefur_shell) reads its hair here too."""
+        tx = self.m_textures
+        p = FurParams()
+        p.hair_color = tx['hair_color'].eval(si, active)
+        p.skin_color = tx['skin_color'].eval(si, active)
+        p.specular_color = tx['specular_color'].eval(si, active)
+        for name in ('kd', 'ks', 'exponent', 'kd_skin', 'density', 'shadow',
+                     'reflect', 'transmit', 'surface_attenuation',
+                     'surface_cos_min', 'surface_cos_max'):
+            setattr(p, name, tx[name].eval_1(si, active))
+        if self.m_use_geometry:
             self._geometry(p, si, active)
-            p.tangent = self._tangent(si, active)
-            self._skin_shape(p, si, active)
-            return p
+        else:
+            p.hair_area = tx['hair_area'].eval_1(si, active)
+        p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
+        p.multiple_scattering = self.m_multiple_scattering
+        p.tangent = self._tangent(si, active)
+        self._skin_shape(p, si, active)
+        if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
+            p.lod = Share(lambda v: tx['density'].along_path(si, p, v, active),
+                          tx['density'].full_density)
+        return p
 
-        def _skin_shape(self, p, si, active):
-            """p.curvature (the skin's) and p.divergence (the hair field's) at si, where
-            the coat has them (curved skin)."""
-            if self.m_curvature is not None:
-                p.curvature = self._curvature(si, active)
-                if self.m_divergence is not None:
-                    p.divergence = self.m_divergence.eval_1(si, active)
+    def _curvature(self, si, active):
+        """(k_xx, k_xy, k_yy): the world-space shape operator in si's shading frame."""
+        d, o = (value if tex is None else mi.Vector3f(tex.eval_3(si, active))
+                for value, tex in self.m_curvature)
 
-        def _geometry(self, p, si, active):
-            """p.length, p.radius_base, p.radius_tip at si and A_h = l (r_b + r_t)."""
-            tx = self.m_textures
-            for name in GEOMETRY_PARAMS:
-                setattr(p, name, tx[name].eval_1(si, active))
-            p.hair_area = model.hair_area(p.length, p.radius_base, p.radius_tip)
+        def apply(a):  # K a, K symmetric with diagonal d and (K_yz, K_xz, K_xy) = o
+            return mi.Vector3f(d.x * a.x + o.z * a.y + o.y * a.z,
+                               o.z * a.x + d.y * a.y + o.x * a.z,
+                               o.y * a.x + o.x * a.y + d.z * a.z)
+        s, t = si.sh_frame.s, si.sh_frame.t
+        ks = apply(s)
+        return dr.dot(s, ks), dr.dot(t, ks), dr.dot(t, apply(t))
 
-        def _tangent(self, si, active):
-            t = self.m_tangent if self.m_tangent_tex is None else \
-                mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
-            if self.m_tangent_space == 'world':
-                t = si.to_local(t)
-            elif self.m_tangent_space == 'comb':
-                t = model.comb_tangent(si.to_local(t), self.m_textures['lift'].eval_1(si, active))
-            return model.reference_tangent(t)
+    def layer_params(self, si, active):
+        """What the fur layer needs at si: density, the geometry trio and hair_area,
+        tangent (the coat has the trio: the layer is refused without it), and the
+        skin's curvature and the hair field's divergence where the coat has them."""
+        p = FurParams()
+        p.density = self.m_textures['density'].eval_1(si, active)
+        self._geometry(p, si, active)
+        p.tangent = self._tangent(si, active)
+        self._skin_shape(p, si, active)
+        return p
 
-        def _enabled(self, ctx):
-            return (ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0),
-                    ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1))
+    def _skin_shape(self, p, si, active):
+        """p.curvature (the skin's) and p.divergence (the hair field's) at si, where
+        the coat has them (curved skin)."""
+        if self.m_curvature is not None:
+            p.curvature = self._curvature(si, active)
+            if self.m_divergence is not None:
+                p.divergence = self.m_divergence.eval_1(si, active)
 
-        def _value(self, ctx, si, p, wo, enabled, active):
-            """eval: f(wi, wo) |cos wo| in radiance mode; in importance mode Mitsuba's
-            adjoint, f*(wi, wo) |cos wo| with f*(wi, wo) = f(wo, wi): E is always the
-            camera side (wo there), and the cosine is still that of wo."""
-            importance = ctx.mode == mi.TransportMode.Importance
-            e, l = (wo, si.wi) if importance else (si.wi, wo)
-            diffuse, glossy = model.eval_lobes(e, l, p)  # f(E, L) cos(L)
-            value = dr.zeros(mi.UnpolarizedSpectrum)
-            if enabled[0]:
-                value += diffuse
-            if enabled[1]:
-                value += glossy
-            if importance:  # f(wo, wi) cos(wi) -> f(wo, wi) cos(wo)
-                value *= wo.z / dr.maximum(si.wi.z, model.TINY)
-            front = active & (si.wi.z > 0) & (wo.z > 0)
-            return dr.select(front, value, 0.0)
+    def _geometry(self, p, si, active):
+        """p.length, p.radius_base, p.radius_tip at si and A_h = l (r_b + r_t)."""
+        tx = self.m_textures
+        for name in GEOMETRY_PARAMS:
+            setattr(p, name, tx[name].eval_1(si, active))
+        p.hair_area = hair_area(p.length, p.radius_base, p.radius_tip)
 
-        def _pdf(self, si, p, wo, enabled, active):
-            # the sampling density moves the noise, not the expectation: no gradient is
-            # recorded through it (Mitsuba's AD integrators detach it too), so that
-            # sample()'s weight differentiates as eval / detach(pdf)
-            with dr.suspend_grad():
-                pdf = model.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
-                return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
+    def _tangent(self, si, active):
+        t = self.m_tangent if self.m_tangent_tex is None else \
+            mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
+        if self.m_tangent_space == 'world':
+            t = si.to_local(t)
+        elif self.m_tangent_space == 'comb':
+            t = comb_tangent(si.to_local(t), self.m_textures['lift'].eval_1(si, active))
+        return reference_tangent(t)
 
-        def _spec_prob(self, si, p, enabled):
-            if not enabled[1]:
-                return mi.Float(0.0)
-            if not enabled[0]:
-                return mi.Float(1.0)
-            with dr.suspend_grad():  # a sampling choice: see _pdf
-                return model.specular_probability(si.wi, p)
+    def _enabled(self, ctx):
+        return (ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0),
+                ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1))
 
-        # -- BSDF interface --------------------------------------------------
+    def _value(self, ctx, si, p, wo, enabled, active):
+        """eval: f(wi, wo) |cos wo| in radiance mode; in importance mode Mitsuba's
+        adjoint, f*(wi, wo) |cos wo| with f*(wi, wo) = f(wo, wi): E is always the
+        camera side (wo there), and the cosine is still that of wo."""
+        importance = ctx.mode == mi.TransportMode.Importance
+        e, l = (wo, si.wi) if importance else (si.wi, wo)
+        diffuse, glossy = coat.eval_lobes(e, l, p)  # f(E, L) cos(L)
+        value = dr.zeros(mi.UnpolarizedSpectrum)
+        if enabled[0]:
+            value += diffuse
+        if enabled[1]:
+            value += glossy
+        if importance:  # f(wo, wi) cos(wi) -> f(wo, wi) cos(wo)
+            value *= wo.z / dr.maximum(si.wi.z, TINY)
+        front = active & (si.wi.z > 0) & (wo.z > 0)
+        return dr.select(front, value, 0.0)
 
-        def eval(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)  # plain lists too, as Mitsuba's C++ BSDFs accept
-            enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]) or inactive(active):
-                return dr.zeros(mi.UnpolarizedSpectrum)
-            p = self.fur_params(si, active)
-            return self._value(ctx, si, p, wo, enabled, active)
+    def _pdf(self, si, p, wo, enabled, active):
+        # the sampling density moves the noise, not the expectation: no gradient is
+        # recorded through it (Mitsuba's AD integrators detach it too), so that
+        # sample()'s weight differentiates as eval / detach(pdf)
+        with dr.suspend_grad():
+            pdf = coat.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
+            return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
 
-        def pdf(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)
-            enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]) or inactive(active):
-                return mi.Float(0.0)
-            p = self.fur_params(si, active)
-            return self._pdf(si, p, wo, enabled, active)
+    def _spec_prob(self, si, p, enabled):
+        if not enabled[1]:
+            return mi.Float(0.0)
+        if not enabled[0]:
+            return mi.Float(1.0)
+        with dr.suspend_grad():  # a sampling choice: see _pdf
+            return coat.specular_probability(si.wi, p)
 
-        def eval_pdf(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)
-            enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]) or inactive(active):
-                return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
-            p = self.fur_params(si, active)
-            return (self._value(ctx, si, p, wo, enabled, active),
-                    self._pdf(si, p, wo, enabled, active))
+    # -- BSDF interface --------------------------------------------------
 
-        def sample(self, ctx, si, sample1, sample2, active=True):
-            sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
-            bs = dr.zeros(mi.BSDFSample3f)
-            enabled = self._enabled(ctx)
-            if not (enabled[0] or enabled[1]) or inactive(active):
-                return bs, dr.zeros(mi.UnpolarizedSpectrum)
-            p = self.fur_params(si, active)
-            p_spec = self._spec_prob(si, p, enabled)
-            wo, glossy, valid = model.sample_mixture(si.wi, p, p_spec, sample1, sample2)
-            active = active & valid & (si.wi.z > 0) & (wo.z > 0)  # not in place
-            value = self._value(ctx, si, p, wo, enabled, active)
-            pdf = self._pdf(si, p, wo, enabled, active)
-            active = active & (pdf > 0)
-            bs.wo = wo
-            bs.pdf = dr.select(active, pdf, 0.0)
-            bs.eta = 1.0
-            bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
-            # the sampled lobe's type, as Mitsuba's C++ BSDFs set it
-            bs.sampled_type = dr.select(glossy, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
-                                        mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
-            weight = value / dr.select(active, pdf, 1.0)
-            return bs, dr.select(active, weight, 0.0)
+    def eval(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)  # plain lists too, as Mitsuba's C++ BSDFs accept
+        enabled = self._enabled(ctx)
+        if not (enabled[0] or enabled[1]) or inactive(active):
+            return dr.zeros(mi.UnpolarizedSpectrum)
+        p = self.fur_params(si, active)
+        return self._value(ctx, si, p, wo, enabled, active)
 
-        def to_string(self):
-            lines = [f'  {k} = {v}' for k, v in self.m_textures.items()]
-            tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
-            lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
-                      f'  multiple_scattering = {self.m_multiple_scattering}',
-                      f'  shell = {self.m_shell}',
-                      f'  hair_count = {self.m_hair_count}']
-            return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
+    def pdf(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)
+        enabled = self._enabled(ctx)
+        if not (enabled[0] or enabled[1]) or inactive(active):
+            return mi.Float(0.0)
+        p = self.fur_params(si, active)
+        return self._pdf(si, p, wo, enabled, active)
 
-    return FakeFur
+    def eval_pdf(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)
+        enabled = self._enabled(ctx)
+        if not (enabled[0] or enabled[1]) or inactive(active):
+            return dr.zeros(mi.UnpolarizedSpectrum), mi.Float(0.0)
+        p = self.fur_params(si, active)
+        return (self._value(ctx, si, p, wo, enabled, active),
+                self._pdf(si, p, wo, enabled, active))
+
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
+        bs = dr.zeros(mi.BSDFSample3f)
+        enabled = self._enabled(ctx)
+        if not (enabled[0] or enabled[1]) or inactive(active):
+            return bs, dr.zeros(mi.UnpolarizedSpectrum)
+        p = self.fur_params(si, active)
+        p_spec = self._spec_prob(si, p, enabled)
+        wo, glossy, valid = coat.sample_mixture(si.wi, p, p_spec, sample1, sample2)
+        active = active & valid & (si.wi.z > 0) & (wo.z > 0)  # not in place
+        value = self._value(ctx, si, p, wo, enabled, active)
+        pdf = self._pdf(si, p, wo, enabled, active)
+        active = active & (pdf > 0)
+        bs.wo = wo
+        bs.pdf = dr.select(active, pdf, 0.0)
+        bs.eta = 1.0
+        bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
+        # the sampled lobe's type, as Mitsuba's C++ BSDFs set it
+        bs.sampled_type = dr.select(glossy, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                                    mi.UInt32(+mi.BSDFFlags.DiffuseReflection))
+        weight = value / dr.select(active, pdf, 1.0)
+        return bs, dr.select(active, weight, 0.0)
+
+    def to_string(self):
+        lines = [f'  {k} = {v}' for k, v in self.m_textures.items()]
+        tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
+        lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
+                  f'  multiple_scattering = {self.m_multiple_scattering}',
+                  f'  shell = {self.m_shell}',
+                  f'  hair_count = {self.m_hair_count}']
+        return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
+
+
+def make_fakefur_class(mi):
+    """The ``fakefur`` BSDF class for the active Mitsuba variant."""
+    cls = variant_class(mi.BSDF, FakeFurBSDF, 'FakeFur')
+    # Anisotropic: the value turns with the tangent T; NonSymmetric: alpha(E) and
+    # alpha(L) enter differently (not reciprocal). Mitsuba's hair BSDF sets both for
+    # the same reasons.
+    common = mi.BSDFFlags.FrontSide | mi.BSDFFlags.Anisotropic | mi.BSDFFlags.NonSymmetric
+    cls.FLAGS_DIFFUSE = mi.BSDFFlags.DiffuseReflection | common
+    cls.FLAGS_GLOSSY = mi.BSDFFlags.GlossyReflection | common
+    return cls

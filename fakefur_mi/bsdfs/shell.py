@@ -40,7 +40,7 @@ from outside is followed through the layer (against ``layer`` and ``skin``):
   direction and height at each node, with the probability that the first hair is
   there) and under the layer's own shadow along L from there (docs/MODEL.md, "The
   hair met"); with ``multiple_scattering``, the light that this single scattering
-  loses to the layer and the skin comes back as the coat's does (model.layer_lost).
+  loses to the layer and the skin comes back as the coat's does (model.layer.layer_lost).
 
 Rays from inside the layer (from the skin, or a hair) pass unchanged: the skin's
 BSDF already holds the coat's effect on them. The shell has a null component
@@ -75,13 +75,19 @@ the shell.
             'radius_tip': 5e-5, 'density': 41700.0, 'shell': True}}
 """
 
+import dataclasses
 import weakref
+from typing import Any, NamedTuple
 
 import drjit as dr
+import mitsuba as mi
 import numpy as np
 
-from .. import model
+from . import variant_class
+from .fakefur import is_coat
 from ..curvature import NO_FACE, face_neighbours, mesh_arrays
+from ..model import coat, curved, fibre, layer, multiple
+from ..model.core import INV_PI, HairGeometry, opacity
 from ..params import FakeFurError
 
 WALK = 8  # the skin's faces a ray's walk visits, from the one under the shell's
@@ -98,438 +104,480 @@ def _width(si):
     return 1 if isinstance(si.t, float) else dr.width(si.t)
 
 
-def make_shell_class(mi):
-    """Build the ``fakefur_shell`` BSDF class for the active Mitsuba variant."""
+class Chord(NamedTuple):
+    """A ray that arrives at the shell from outside, followed through the layer."""
+    end: Any       # the interaction where it ends: on the skin, or where it leaves
+    on_skin: Any   # the lanes that reach the skin
+    graze: Any     # the lanes that pass it inside the layer (the outline)
+    d: Any         # the ray's direction (world)
 
-    class FakeFurShell(mi.BSDF):
-        SIDES = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
-        FLAGS_NULL = mi.BSDFFlags.Null | SIDES
-        FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
-                         | SIDES)
-        FLAGS_GLOSSY = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission
-                        | SIDES)
 
-        def __init__(self, props):
-            mi.BSDF.__init__(self, props)
-            for name in ('coat', 'skin', 'layer'):
-                if name not in props:
-                    raise FakeFurError(f'fakefur_shell: "{name}" is required (the shell is '
-                                       'grown by fakefur_mi.layer from a coat with "shell")')
-            coat = props.get('coat')
-            if not hasattr(coat, 'fur_params'):
-                raise FakeFurError('fakefur_shell: "coat" must be a fakefur BSDF, got '
-                                   f'{type(coat).__name__}')
-            if 'length' not in coat.m_textures:
-                raise FakeFurError('fakefur_shell: the layer needs the hair length: give the '
-                                   'coat "length", "radius_base" and "radius_tip" instead '
-                                   'of "hair_area"')
-            self.m_coat = coat
-            skin = props.get('skin')
-            layer = props.get('layer')
-            # under their own ids: Mitsuba renames a loaded object to its key
-            self.m_inner = mi.load_dict({'type': 'scene', skin.id() or 'skin': skin,
-                                         layer.id() or 'layer': layer})
-            self.m_skin_ptr = skin if mi.Float is float else mi.ShapePtr(skin)
-            self.m_skin = skin
-            # the shell over a mesh has the skin's faces, in their order (layer.py): the
-            # walk from the face under the shell's face across its neighbours
-            self.m_skin_mesh = skin.is_mesh()
-            self.m_walk = self.m_skin_mesh and mi.Float is not float
-            if self.m_walk:
-                v, f, _ = mesh_arrays(mi, skin)
-                self.m_faces = mi.UInt32(f.astype(np.uint32).ravel())
-                self.m_positions = mi.Float(v.astype(np.float32).ravel())
-                self.m_neighbours = mi.UInt32(face_neighbours(f).ravel())
-            self.m_fibre = bool(coat.m_multiple_scattering)
-            # S, the layer's top area over the skin's (a mesh attribute on mesh shells)
-            self.m_spread = props.get_texture('spread', 1.0)
-            # null, the hair met in the layer (diffuse, glossy), the skin's coat (its two)
-            self.m_components = [self.FLAGS_NULL, self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY,
-                                 coat.m_components[0], coat.m_components[1]]
-            self.m_flags = (self.FLAGS_NULL | self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
-                            | coat.m_flags)
+class HairSample(NamedTuple):
+    """What the outline's part of ``sample`` returns (the same fields off it)."""
+    alpha: Any        # the chord's opacity (detached), 0 off the outline
+    null_weight: Any  # the null event's weight, 1, with the gradient of 1 - alpha
+    hair: Any         # the lanes that met a hair
+    wo: Any           # the hair's sampled direction
+    glossy: Any       # whether it was the highlight's
+    pdf: Any          # its density, given that a hair was met
+    weight: Any       # eval / pdf of the hair, times alpha / a
 
-        def traverse(self, callback):
-            pass  # the coat's textures are the parameters, traversed with the skin
 
-        def parameters_changed(self, keys=[]):
-            pass
 
-        # -- the layer -----------------------------------------------------
+class FakeFurShellBSDF:
+    """The methods of the ``fakefur_shell`` BSDF; :func:`make_shell_class` makes them a
+    subclass of the active variant's ``mi.BSDF``."""
 
-        def _chord(self, si, active):
-            """Follow the ray that arrives at si from outside through the layer.
+    def __init__(self, props):
+        mi.BSDF.__init__(self, props)
+        for name in ('coat', 'skin', 'layer'):
+            if name not in props:
+                raise FakeFurError(f'fakefur_shell: "{name}" is required (the shell is '
+                                   'grown by fakefur_mi.layer from a coat with "shell")')
+        coat = props.get('coat')
+        if not is_coat(coat):
+            raise FakeFurError('fakefur_shell: "coat" must be a fakefur BSDF, got '
+                               f'{type(coat).__name__}')
+        if not coat.has_hair_geometry:
+            raise FakeFurError('fakefur_shell: the layer needs the hair length: give the '
+                               'coat "length", "radius_base" and "radius_tip" instead '
+                               'of "hair_area"')
+        self.m_coat = coat
+        self._load_skin(props.get('skin'), props.get('layer'))
+        self.m_fibre = bool(coat.multiple_scattering)
+        # S, the layer's top area over the skin's (a mesh attribute on mesh shells)
+        self.m_spread = props.get_texture('spread', 1.0)
+        # null, the hair met in the layer (diffuse, glossy), the skin's coat (its two)
+        self.m_components = [self.FLAGS_NULL, self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY,
+                             coat.flags(0), coat.flags(1)]
+        self.m_flags = self.FLAGS_NULL | self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY | coat.flags()
 
-            Returns (skin, on_skin, graze, d): the interaction where it ends (on the
-            skin, or where it leaves the layer), the lanes that reach the skin, those
-            that pass it inside the layer (the outline), and the ray's direction."""
-            ray = self.follow(si)
-            d = ray.d
-            entering = active & (dr.dot(si.n, d) < 0.0)
-            # first the skin's own primitive under the shell's (the face with the
-            # shell's index, on a mesh; a sphere's or cylinder's one): most rays reach
-            # the skin there, with no trace
-            if self.m_walk:
-                pi = self._walk(ray, si.prim_index, entering,
-                                dr.dot(si.n, d) < -STEEP)
-            elif self.m_skin_mesh:
-                pi = self.m_skin.ray_intersect_triangle(si.prim_index, ray, entering)
-            else:
-                pi = self.m_skin.ray_intersect_preliminary(ray, 0, entering)
-            far = entering & _not(pi.is_valid())
-            # the others, one trace against the skin and the layer's own copy: the
-            # first hit is the skin or the layer's far side, where the chord ends (a
-            # branch: only packets with such a lane trace)
-            if isinstance(far, bool):  # scalar variants
-                if far:
-                    pi = self.m_inner.ray_intersect_preliminary(ray, active=far)
-            else:
-                shell = weakref.ref(self)  # no reference from the branch (_outline)
-                pi = dr.if_stmt((), far, lambda: shell().m_inner.ray_intersect_preliminary(
-                    ray, active=far), lambda: pi)
-            hit = pi.compute_surface_interaction(ray, mi.RayFlags.All,
-                                                 entering & pi.is_valid())
-            on_skin = entering & hit.is_valid() & (hit.shape == self.m_skin_ptr)
-            graze = entering & hit.is_valid() & _not(on_skin)
-            return hit, on_skin, graze, d
+    def _load_skin(self, skin, layer):
+        """The scene of the skin and the layer's copy that chords are traced in, and
+        the skin mesh's faces for the walk."""
+        # under their own ids: Mitsuba renames a loaded object to its key
+        self.m_inner = mi.load_dict({'type': 'scene', skin.id() or 'skin': skin,
+                                     layer.id() or 'layer': layer})
+        self.m_skin_ptr = skin if mi.Float is float else mi.ShapePtr(skin)
+        self.m_skin = skin
+        # the shell over a mesh has the skin's faces, in their order (layer.py): the
+        # walk from the face under the shell's face across its neighbours
+        self.m_skin_mesh = skin.is_mesh()
+        self.m_walk = self.m_skin_mesh and mi.Float is not float
+        if self.m_walk:
+            v, f, _ = mesh_arrays(mi, skin)
+            self.m_faces = mi.UInt32(f.astype(np.uint32).ravel())
+            self.m_positions = mi.Float(v.astype(np.float32).ravel())
+            self.m_neighbours = mi.UInt32(face_neighbours(f).ravel())
 
-        def _walk(self, ray, face, active, steep):
-            """The ray's hit on the skin mesh found by a walk over its faces: from
-            ``face`` (the one under the shell's), each step intersects the face's plane
-            and, where the point is outside it, crosses the edge it lies beyond, WALK
-            faces at most. Only a hit inside a face is taken (the walk's own test is the
-            ray-triangle test), past the first face only on ``steep`` lanes: a shallow
-            ray can leave the layer in a crease and meet the skin again beyond it, or
-            skim a bump; a ray that ends the walk without a hit is traced. A symbolic
-            loop: a packet of lanes stops at its last lane's hit (or dead end), so
-            that the walk's length costs only the rays that need it."""
-            n = dr.width(ray.o)
-            found = dr.zeros(mi.Bool, n)
-            hit_t = dr.full(mi.Float, dr.inf, n)
-            hit_uv = dr.zeros(mi.Point2f, n)
-            face = mi.UInt32(face)
-            alive = mi.Bool(active)
-            step = dr.zeros(mi.UInt32, n)
-            # the body refers to the arrays, not to the shell (_outline)
-            faces, positions, neighbours = self.m_faces, self.m_positions, self.m_neighbours
+    @property
+    def coat(self):
+        """The skin's ``fakefur`` coat, whose parameters the layer reads."""
+        return self.m_coat
 
-            def body(face, alive, found, hit_t, hit_uv, step):
-                idx = dr.gather(mi.Vector3u, faces, face, alive)
-                p0 = dr.gather(mi.Point3f, positions, idx.x, alive)
-                e1 = dr.gather(mi.Point3f, positions, idx.y, alive) - p0
-                e2 = dr.gather(mi.Point3f, positions, idx.z, alive) - p0
-                pv = dr.cross(ray.d, e2)
-                det = dr.dot(e1, pv)
-                flat = det == 0.0
-                inv = dr.rcp(dr.select(flat, 1.0, det))
-                tv = ray.o - p0
-                u = dr.dot(tv, pv) * inv
-                qv = dr.cross(tv, e1)
-                v = dr.dot(ray.d, qv) * inv
-                t = dr.dot(e2, qv) * inv
-                w = 1.0 - u - v
-                inside = (alive & ~flat & (u >= 0.0) & (v >= 0.0) & (w >= 0.0) & (t > 0.0)
-                          & (t < ray.maxt))
-                found |= inside
-                hit_t = dr.select(inside, t, hit_t)
-                hit_uv = dr.select(inside, mi.Point2f(u, v), hit_uv)
-                # across the edge opposite the corner of the least barycentric
-                corner = dr.select((w <= u) & (w <= v), mi.UInt32(0),
-                                   dr.select(u <= v, mi.UInt32(1), mi.UInt32(2)))
-                alive &= ~inside & ~flat & steep
-                nxt = dr.gather(mi.UInt32, neighbours, face * 3 + corner, alive)
-                alive &= nxt != NO_FACE
-                face = dr.select(alive, nxt, face)
-                step += 1
-                alive &= step < WALK
-                return face, alive, found, hit_t, hit_uv, step
+    @property
+    def skin(self):
+        """The skin shape under the layer."""
+        return self.m_skin
 
-            face, alive, found, hit_t, hit_uv, step = dr.while_loop(
-                (face, alive, found, hit_t, hit_uv, step), lambda *state: state[1], body,
-                labels=('face', 'alive', 'found', 'hit_t', 'hit_uv', 'step'),
-                label='fakefur_shell walk')
-            pi = dr.zeros(mi.PreliminaryIntersection3f, n)
-            pi.valid = found
-            pi.t = hit_t
-            pi.prim_uv = hit_uv
-            pi.prim_index = face  # a lane's face stays where it found its hit
-            pi.shape = dr.select(found, self.m_skin_ptr, dr.zeros(mi.ShapePtr, n))
-            return pi
+    @property
+    def inner_scene(self):
+        """The scene of the skin and the layer's copy, where chords are traced."""
+        return self.m_inner
 
-        def _outline(self, si, chord, fn, otherwise):
-            """fn(shell, p, alpha) on the lanes of ``chord`` that pass the skin inside the
-            layer (shell this BSDF, p the coat's parameters at si, alpha the chord's
-            opacity), the tuple ``otherwise`` on the others. A symbolic conditional: the
-            JIT compiles it as a branch, so that the outline's work (the coat's textures,
-            the chord's quadrature, the hair) is done only where some lane of a packet is
-            at the outline. ``otherwise`` is made before the branch, and fn returns no
-            value made from constants alone inside it (take those from ``otherwise``: the
-            LLVM backend would define such a constant in the branch and use it after).
+    def traverse(self, callback):
+        pass  # the coat's textures are the parameters, traversed with the skin
 
-            Neither the branch nor fn holds a reference to the shell (fn takes it as an
-            argument, and does not name ``self``): under AD, Dr.Jit keeps a
-            differentiable conditional's functions in the graph, which the coat's
-            parameters keep alive, so a branch that held the shell would keep the shell,
-            its coat and their textures alive for good after a gradient (and Dr.Jit would
-            trace them into every later call on BSDFs)."""
-            hit, _, graze, d = chord
-            shell = weakref.ref(self)
+    def parameters_changed(self, keys=[]):
+        pass
 
-            def outline():
-                this = shell()
-                p = this.m_coat.fur_params(si, graze)
-                alpha, hairs = this._layer_opacity(si, hit, d, p, graze)
-                # where the ray meets its hair, in si's frame, for the hair's lobes
-                p.layer_hairs = [(w, model.LayerEnd(**dict(
-                    h.__dict__, n=si.to_local(h.n), t=si.to_local(h.t),
-                    t_e=si.to_local(h.t_e)))) for w, h in hairs]
-                return fn(this, p, alpha)
+    # -- the layer -----------------------------------------------------
 
-            if isinstance(graze, bool):  # scalar variants: a Python branch
-                return outline() if graze else otherwise
-            return dr.if_stmt((), graze, outline, lambda: otherwise)
+    def _chord(self, si, active):
+        """Follow the ray that arrives at si from outside through the layer.
 
-        def _layer_opacity(self, si, out, d, p, graze):
-            """(alpha, hairs) of the chord from si along d to ``out``, where it leaves
-            the layer: its opacity, and where it meets its hair (model.layer_chord)."""
-            q = self.m_coat.layer_params(out, graze)
-            tau, hairs = model.layer_chord(d, self._end(si, p, graze),
-                                           self._end(out, q, graze), out.t + self.step(si))
-            alpha = model.opacity(dr.select(graze, tau, 0.0), p.hair_count)
-            return dr.select(graze, alpha, 0.0), hairs
+        Returns a Chord."""
+        ray = self.follow(si)
+        d = ray.d
+        entering = active & (dr.dot(si.n, d) < 0.0)
+        # first the skin's own primitive under the shell's (the face with the
+        # shell's index, on a mesh; a sphere's or cylinder's one): most rays reach
+        # the skin there, with no trace
+        if self.m_walk:
+            pi = self._walk(ray, si.prim_index, entering,
+                            dr.dot(si.n, d) < -STEEP)
+        elif self.m_skin_mesh:
+            pi = self.m_skin.ray_intersect_triangle(si.prim_index, ray, entering)
+        else:
+            pi = self.m_skin.ray_intersect_preliminary(ray, 0, entering)
+        far = entering & _not(pi.is_valid())
+        # the others, one trace against the skin and the layer's own copy: the
+        # first hit is the skin or the layer's far side, where the chord ends (a
+        # branch: only packets with such a lane trace)
+        if isinstance(far, bool):  # scalar variants
+            if far:
+                pi = self.m_inner.ray_intersect_preliminary(ray, active=far)
+        else:
+            shell = weakref.ref(self)  # no reference from the branch (_outline)
+            pi = dr.if_stmt((), far, lambda: shell().m_inner.ray_intersect_preliminary(
+                ray, active=far), lambda: pi)
+        hit = pi.compute_surface_interaction(ray, mi.RayFlags.All,
+                                             entering & pi.is_valid())
+        on_skin = entering & hit.is_valid() & (hit.shape == self.m_skin_ptr)
+        graze = entering & hit.is_valid() & _not(on_skin)
+        return Chord(hit, on_skin, graze, d)
 
-        def _end(self, si, p, active):
-            """The layer at si (its parameters ``p``) as a LayerEnd, in world space."""
-            return model.LayerEnd(
-                t=si.to_world(p.tangent), n=si.sh_frame.n, density=p.density,
-                hair_area=p.hair_area, length=p.length, radius_base=p.radius_base,
-                radius_tip=p.radius_tip,
-                spread=self.m_spread.eval_1(si, active), kappa_t=model.hair_curvature(p),
-                divergence=getattr(p, 'divergence', None))
+    def _walk(self, ray, face, active, steep):
+        """The ray's hit on the skin mesh found by a walk over its faces: from
+        ``face`` (the one under the shell's), each step intersects the face's plane
+        and, where the point is outside it, crosses the edge it lies beyond, WALK
+        faces at most. Only a hit inside a face is taken (the walk's own test is the
+        ray-triangle test), past the first face only on ``steep`` lanes: a shallow
+        ray can leave the layer in a crease and meet the skin again beyond it, or
+        skim a bump; a ray that ends the walk without a hit is traced. A symbolic
+        loop: a packet of lanes stops at its last lane's hit (or dead end), so
+        that the walk's length costs only the rays that need it."""
+        n = dr.width(ray.o)
+        found = dr.zeros(mi.Bool, n)
+        hit_t = dr.full(mi.Float, dr.inf, n)
+        hit_uv = dr.zeros(mi.Point2f, n)
+        face = mi.UInt32(face)
+        alive = mi.Bool(active)
+        step = dr.zeros(mi.UInt32, n)
+        # the body refers to the arrays, not to the shell (_outline)
+        faces, positions, neighbours = self.m_faces, self.m_positions, self.m_neighbours
 
-        def follow(self, si):
-            """The ray that arrives at si, followed on past the shell: from si along its
-            own direction (spawn_ray's offset along the normal would move the line, and
-            a grazing ray's point on the skin with it)."""
-            d = si.to_world(-si.wi)
-            return mi.Ray3f(si.p + d * self.step(si), d)
+        def body(face, alive, found, hit_t, hit_uv, step):
+            idx = dr.gather(mi.Vector3u, faces, face, alive)
+            p0 = dr.gather(mi.Point3f, positions, idx.x, alive)
+            e1 = dr.gather(mi.Point3f, positions, idx.y, alive) - p0
+            e2 = dr.gather(mi.Point3f, positions, idx.z, alive) - p0
+            pv = dr.cross(ray.d, e2)
+            det = dr.dot(e1, pv)
+            flat = det == 0.0
+            inv = dr.rcp(dr.select(flat, 1.0, det))
+            tv = ray.o - p0
+            u = dr.dot(tv, pv) * inv
+            qv = dr.cross(tv, e1)
+            v = dr.dot(ray.d, qv) * inv
+            t = dr.dot(e2, qv) * inv
+            w = 1.0 - u - v
+            inside = (alive & ~flat & (u >= 0.0) & (v >= 0.0) & (w >= 0.0) & (t > 0.0)
+                      & (t < ray.maxt))
+            found |= inside
+            hit_t = dr.select(inside, t, hit_t)
+            hit_uv = dr.select(inside, mi.Point2f(u, v), hit_uv)
+            # across the edge opposite the corner of the least barycentric
+            corner = dr.select((w <= u) & (w <= v), mi.UInt32(0),
+                               dr.select(u <= v, mi.UInt32(1), mi.UInt32(2)))
+            alive &= ~inside & ~flat & steep
+            nxt = dr.gather(mi.UInt32, neighbours, face * 3 + corner, alive)
+            alive &= nxt != NO_FACE
+            face = dr.select(alive, nxt, face)
+            step += 1
+            alive &= step < WALK
+            return face, alive, found, hit_t, hit_uv, step
 
-        @staticmethod
-        def step(si):
-            """How far along the ray the chord's trace starts, past the shell itself."""
-            return (1.0 + dr.max(dr.abs(si.p))) * 1e-4
+        face, alive, found, hit_t, hit_uv, step = dr.while_loop(
+            (face, alive, found, hit_t, hit_uv, step), lambda *state: state[1], body,
+            labels=('face', 'alive', 'found', 'hit_t', 'hit_uv', 'step'),
+            label='fakefur_shell walk')
+        pi = dr.zeros(mi.PreliminaryIntersection3f, n)
+        pi.valid = found
+        pi.t = hit_t
+        pi.prim_uv = hit_uv
+        pi.prim_index = face  # a lane's face stays where it found its hit
+        pi.shape = dr.select(found, self.m_skin_ptr, dr.zeros(mi.ShapePtr, n))
+        return pi
 
-        def _coat_ctx(self, ctx):
-            """The context for the coat: its components are the shell's 3 and 4."""
-            if ctx.component == 0xFFFFFFFF:
-                return ctx
-            c = mi.BSDFContext(ctx.mode, ctx.type_mask, 0)
-            c.component = ctx.component - 3 if ctx.component >= 3 else 0xFFFFFFFE
-            return c
+    def _outline(self, si, chord, fn, otherwise):
+        """fn(shell, p, alpha) on the lanes of ``chord`` that pass the skin inside the
+        layer (shell this BSDF, p the coat's parameters at si, alpha the chord's
+        opacity), the tuple ``otherwise`` on the others. A symbolic conditional: the
+        JIT compiles it as a branch, so that the outline's work (the coat's textures,
+        the chord's quadrature, the hair) is done only where some lane of a packet is
+        at the outline. ``otherwise`` is made before the branch, and fn returns no
+        value made from constants alone inside it (take those from ``otherwise``: the
+        LLVM backend would define such a constant in the branch and use it after).
 
-        def _lobes(self, ctx, si, p, wo, active):
-            e, l = si.wi, wo
-            if ctx.mode == mi.TransportMode.Importance:
-                e, l = l, e
-            kappa_l = 0.0  # the skin's normal curvature along L, for the shadow
-            curvature = getattr(p, 'curvature', None)
-            if curvature is not None:
-                kappa_l = dr.maximum(model.normal_curvature(l, curvature), 0.0)
-            diffuse = glossy = 0.0
-            # the hair the ray meets, over where it meets it on the chord: its direction
-            # there, and the layer's own shadow on it along L
-            for w, hair in p.layer_hairs:
-                d, g = model.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
-                shade = w * model.layer_shadow(l, hair, kappa_l, p.hair_count)
-                diffuse, glossy = diffuse + d * shade, glossy + g * shade
-            if self.m_fibre:
-                # the light that single scattering loses (the layer's shadow on the hair,
-                # the skin under it), back as multiply scattered light, as the coat's:
-                # lost C_ms L.z / pi about the layer's normal
-                c_ms = model.multiple_scattering_series(e, p)[0]
-                lost = model.layer_lost(p.tangent, p.layer_hairs, p.hair_count, curvature)
-                diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * model.INV_PI)
-            return diffuse, glossy
+        Neither the branch nor fn holds a reference to the shell (fn takes it as an
+        argument, and does not name ``self``): under AD, Dr.Jit keeps a
+        differentiable conditional's functions in the graph, which the coat's
+        parameters keep alive, so a branch that held the shell would keep the shell,
+        its coat and their textures alive for good after a gradient (and Dr.Jit would
+        trace them into every later call on BSDFs)."""
+        hit, graze, d = chord.end, chord.graze, chord.d
+        shell = weakref.ref(self)
 
-        def _hair_pdf(self, si, p, wo, uniform):
-            """The hair's sampling density; ``uniform`` (made outside the outline's
-            branch) where it samples the sphere uniformly."""
-            if not self.m_fibre:
-                return uniform
-            with dr.suspend_grad():
-                geo = model.HairGeometry(p.tangent, wo, si.wi)
-                return model.fibre_pdf(geo, p.exponent, self._p_spec(p))
+        def outline():
+            this = shell()
+            p = this.m_coat.fur_params(si, graze)
+            alpha, hairs = this._layer_opacity(si, hit, d, p, graze)
+            # where the ray meets its hair, in si's frame, for the hair's lobes
+            p.layer_hairs = [(w, dataclasses.replace(
+                h, n=si.to_local(h.n), t=si.to_local(h.t), t_e=si.to_local(h.t_e))) for w, h in hairs]
+            return fn(this, p, alpha)
 
-        def _p_spec(self, p):
-            return model.fibre_specular_probability(p.kd, p.hair_color, p.ks,
-                                                    p.specular_color)
+        if isinstance(graze, bool):  # scalar variants: a Python branch
+            return outline() if graze else otherwise
+        return dr.if_stmt((), graze, outline, lambda: otherwise)
 
-        def _enabled(self, ctx):
-            return (ctx.is_enabled(mi.BSDFFlags.Null, 0),
-                    ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1),
-                    ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 2))
+    def _layer_opacity(self, si, out, d, p, graze):
+        """(alpha, hairs) of the chord from si along d to ``out``, where it leaves
+        the layer: its opacity, and where it meets its hair (model.layer.layer_chord)."""
+        q = self.m_coat.layer_params(out, graze)
+        tau, hairs = layer.layer_chord(d, self._end(si, p, graze),
+                                       self._end(out, q, graze), out.t + self.step(si))
+        alpha = opacity(dr.select(graze, tau, 0.0), p.hair_count)
+        return dr.select(graze, alpha, 0.0), hairs
 
-        def _hair_value(self, ctx, si, p, wo, enabled, active):
-            diffuse, glossy = self._lobes(ctx, si, p, wo, active)
-            value = dr.zeros(mi.UnpolarizedSpectrum)
-            if enabled[1]:
-                value += diffuse
-            if enabled[2]:
-                value += glossy
-            return value
+    def _end(self, si, p, active):
+        """The layer at si (its parameters ``p``) as a LayerEnd, in world space."""
+        return layer.LayerEnd(
+            t=si.to_world(p.tangent), n=si.sh_frame.n, density=p.density,
+            hair_area=p.hair_area, length=p.length, radius_base=p.radius_base,
+            radius_tip=p.radius_tip,
+            spread=self.m_spread.eval_1(si, active), kappa_t=curved.hair_curvature(p),
+            divergence=p.divergence)
 
-        @staticmethod
-        def _to_skin(si, skin, w):
-            return skin.to_local(si.to_world(w))
+    def follow(self, si):
+        """The ray that arrives at si, followed on past the shell: from si along its
+        own direction (spawn_ray's offset along the normal would move the line, and
+        a grazing ray's point on the skin with it)."""
+        d = si.to_world(-si.wi)
+        return mi.Ray3f(si.p + d * self.step(si), d)
 
-        # -- BSDF interface --------------------------------------------------
+    @staticmethod
+    def step(si):
+        """How far along the ray the chord's trace starts, past the shell itself."""
+        return (1.0 + dr.max(dr.abs(si.p))) * 1e-4
 
-        def eval(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)
-            return self._eval(ctx, si, wo, self._chord(si, active), active)
+    def _coat_ctx(self, ctx):
+        """The context for the coat: its components are the shell's 3 and 4."""
+        if ctx.component == 0xFFFFFFFF:
+            return ctx
+        c = mi.BSDFContext(ctx.mode, ctx.type_mask, 0)
+        c.component = ctx.component - 3 if ctx.component >= 3 else 0xFFFFFFFE
+        return c
 
-        def pdf(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)
-            return self._pdf(ctx, si, wo, self._chord(si, active), active)
+    def _lobes(self, ctx, si, p, wo, active):
+        e, l = si.wi, wo
+        if ctx.mode == mi.TransportMode.Importance:
+            e, l = l, e
+        kappa_l = 0.0  # the skin's normal curvature along L, for the shadow
+        curvature = p.curvature
+        if curvature is not None:
+            kappa_l = dr.maximum(curved.normal_curvature(l, curvature), 0.0)
+        diffuse = glossy = 0.0
+        # the hair the ray meets, over where it meets it on the chord: its direction
+        # there, and the layer's own shadow on it along L
+        for w, hair in p.layer_hairs:
+            d, g = coat.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
+            shade = w * layer.layer_shadow(l, hair, kappa_l, p.hair_count)
+            diffuse, glossy = diffuse + d * shade, glossy + g * shade
+        if self.m_fibre:
+            # the light that single scattering loses (the layer's shadow on the hair,
+            # the skin under it), back as multiply scattered light, as the coat's:
+            # lost C_ms L.z / pi about the layer's normal
+            c_ms = multiple.multiple_scattering_series(e, p)[0]
+            lost = layer.layer_lost(p.tangent, p.layer_hairs, p.hair_count, curvature)
+            diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * INV_PI)
+        return diffuse, glossy
 
-        def eval_pdf(self, ctx, si, wo, active=True):
-            wo = mi.Vector3f(wo)
-            chord = self._chord(si, active)  # once for both
-            return (self._eval(ctx, si, wo, chord, active),
-                    self._pdf(ctx, si, wo, chord, active))
+    def _hair_pdf(self, si, p, wo, uniform):
+        """The hair's sampling density; ``uniform`` (made outside the outline's
+        branch) where it samples the sphere uniformly."""
+        if not self.m_fibre:
+            return uniform
+        with dr.suspend_grad():
+            geo = HairGeometry(p.tangent, wo, si.wi)
+            return fibre.fibre_pdf(geo, p.exponent, self._p_spec(p))
 
-        def _eval(self, ctx, si, wo, chord, active):
-            enabled = self._enabled(ctx)
-            skin, on_skin, _, _ = chord
-            value = self.m_coat.eval(self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo),
-                                     on_skin)
-            value = dr.select(on_skin, value, 0.0)
-            hair_on = enabled[1] or enabled[2]
+    def _p_spec(self, p):
+        return fibre.fibre_specular_probability(p.kd, p.hair_color, p.ks,
+                                                p.specular_color)
 
-            otherwise = (dr.zeros(mi.Float, _width(si)),
-                         dr.zeros(mi.UnpolarizedSpectrum, _width(si)))
+    def _enabled(self, ctx):
+        return (ctx.is_enabled(mi.BSDFFlags.Null, 0),
+                ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1),
+                ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 2))
+
+    def _hair_value(self, ctx, si, p, wo, enabled, active):
+        diffuse, glossy = self._lobes(ctx, si, p, wo, active)
+        value = dr.zeros(mi.UnpolarizedSpectrum)
+        if enabled[1]:
+            value += diffuse
+        if enabled[2]:
+            value += glossy
+        return value
+
+    @staticmethod
+    def _to_skin(si, skin, w):
+        return skin.to_local(si.to_world(w))
+
+    # -- BSDF interface --------------------------------------------------
+
+    def eval(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)
+        return self._eval(ctx, si, wo, self._chord(si, active), active)
+
+    def pdf(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)
+        return self._pdf(ctx, si, wo, self._chord(si, active), active)
+
+    def eval_pdf(self, ctx, si, wo, active=True):
+        wo = mi.Vector3f(wo)
+        chord = self._chord(si, active)  # once for both
+        return (self._eval(ctx, si, wo, chord, active),
+                self._pdf(ctx, si, wo, chord, active))
+
+    def _eval(self, ctx, si, wo, chord, active):
+        enabled = self._enabled(ctx)
+        skin, on_skin = chord.end, chord.on_skin
+        value = self.m_coat.eval(self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo),
+                                 on_skin)
+        value = dr.select(on_skin, value, 0.0)
+        hair_on = enabled[1] or enabled[2]
+
+        no_hair = dr.zeros(mi.UnpolarizedSpectrum, _width(si))
+
+        def outline(shell, p, alpha):
+            hair = no_hair
+            if hair_on:
+                hair = alpha * shell._hair_value(ctx, si, p, wo, enabled, active)
+            return alpha, hair
+
+        alpha, hair = self._outline(si, chord, outline, (dr.zeros(mi.Float, _width(si)),
+                                                         no_hair))
+        if hair_on:
+            value = dr.select(alpha > 0.0, hair, value)
+        if enabled[0]:
+            # exactly the null event's direction (no light or hair sample is): its
+            # weight 1 - alpha, so that path-replay integrators (prb, prbvolpath),
+            # which differentiate a sampled event through eval, get its gradient
+            null = (_not(on_skin) & (wo.x == -si.wi.x) & (wo.y == -si.wi.y)
+                    & (wo.z == -si.wi.z))
+            value = dr.select(null, 1.0 - alpha, value)
+        return dr.select(active, value, 0.0)
+
+    def _pdf(self, ctx, si, wo, chord, active):
+        enabled = self._enabled(ctx)
+        skin, on_skin = chord.end, chord.on_skin
+        pdf = dr.select(on_skin, self.m_coat.pdf(self._coat_ctx(ctx), skin,
+                                                 self._to_skin(si, skin, wo), on_skin), 0.0)
+        if enabled[1] or enabled[2]:
+            zero = dr.zeros(mi.Float, _width(si))
+            uniform = zero + 0.25 * INV_PI
 
             def outline(shell, p, alpha):
-                hair = otherwise[1]
-                if hair_on:
-                    hair = alpha * shell._hair_value(ctx, si, p, wo, enabled, active)
+                hair = shell._hair_pdf(si, p, wo, uniform)
+                if enabled[0]:
+                    hair *= dr.detach(alpha)
                 return alpha, hair
 
-            alpha, hair = self._outline(si, chord, outline, otherwise)
-            if hair_on:
-                value = dr.select(alpha > 0.0, hair, value)
-            if enabled[0]:
-                # exactly the null event's direction (no light or hair sample is): its
-                # weight 1 - alpha, so that path-replay integrators (prb, prbvolpath),
-                # which differentiate a sampled event through eval, get its gradient
-                null = (_not(on_skin) & (wo.x == -si.wi.x) & (wo.y == -si.wi.y)
-                        & (wo.z == -si.wi.z))
-                value = dr.select(null, 1.0 - alpha, value)
-            return dr.select(active, value, 0.0)
+            alpha, hair = self._outline(si, chord, outline, (zero, zero))
+            pdf = dr.select(alpha > 0.0, hair, pdf)
+        return dr.select(active, pdf, 0.0)
 
-        def _pdf(self, ctx, si, wo, chord, active):
-            enabled = self._enabled(ctx)
-            skin, on_skin, _, _ = chord
-            pdf = dr.select(on_skin, self.m_coat.pdf(self._coat_ctx(ctx), skin,
-                                                     self._to_skin(si, skin, wo), on_skin), 0.0)
-            if enabled[1] or enabled[2]:
-                zero = dr.zeros(mi.Float, _width(si))
-                uniform = zero + 0.25 * model.INV_PI
+    def eval_null_transmission(self, si, active=True):
+        chord = self._chord(si, active)
+        alpha, = self._outline(si, chord, lambda shell, p, alpha: (alpha,),
+                               (dr.zeros(mi.Float, _width(si)),))
+        return mi.UnpolarizedSpectrum(dr.select(active & _not(chord.on_skin), 1.0 - alpha,
+                                                0.0))
 
-                def outline(shell, p, alpha):
-                    hair = shell._hair_pdf(si, p, wo, uniform)
-                    if enabled[0]:
-                        hair *= dr.detach(alpha)
-                    return alpha, hair
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
+        enabled = self._enabled(ctx)
+        chord = self._chord(si, active)
+        skin, on_skin = chord.end, chord.on_skin
+        met = self._sample_hair(ctx, si, sample1, sample2, chord, enabled, active)
+        bs = dr.zeros(mi.BSDFSample3f)
+        # the null event, as Mitsuba's mask: weight 1 (its gradient that of 1 - alpha)
+        bs.wo = -si.wi
+        bs.eta = 1.0
+        bs.pdf = 1.0 - met.alpha
+        bs.sampled_component = mi.UInt32(0)
+        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.Null)
+        weight = mi.UnpolarizedSpectrum(met.null_weight)
+        if not enabled[0]:
+            weight = mi.UnpolarizedSpectrum(0.0)
+        # the hair met on the chord
+        hair = met.hair
+        reflect = met.wo.z >= 0.0
+        kind = dr.select(
+            met.glossy,
+            dr.select(reflect, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                      mi.UInt32(+mi.BSDFFlags.GlossyTransmission)),
+            dr.select(reflect, mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
+                      mi.UInt32(+mi.BSDFFlags.DiffuseTransmission)))
+        bs.wo = dr.select(hair, met.wo, bs.wo)
+        bs.pdf = dr.select(hair, met.alpha * met.pdf, bs.pdf)
+        bs.sampled_component = dr.select(hair, dr.select(met.glossy, mi.UInt32(2),
+                                                         mi.UInt32(1)), mi.UInt32(0))
+        bs.sampled_type = dr.select(hair, kind, bs.sampled_type)
+        weight = dr.select(hair, met.weight, weight)
+        # the skin, where the ray reaches it: the coat there, as if it were here
+        cs, cw = self.m_coat.sample(self._coat_ctx(ctx), skin, sample1, sample2, on_skin)
+        bs.wo = dr.select(on_skin, si.to_local(skin.to_world(cs.wo)), bs.wo)
+        bs.pdf = dr.select(on_skin, cs.pdf, bs.pdf)
+        bs.sampled_component = dr.select(on_skin, cs.sampled_component + 3,
+                                         bs.sampled_component)
+        bs.sampled_type = dr.select(on_skin, cs.sampled_type, bs.sampled_type)
+        weight = dr.select(on_skin, cw, weight)
+        ok = active & (bs.pdf > 0.0)
+        return bs, dr.select(ok, weight, 0.0)
 
-                alpha, hair = self._outline(si, chord, outline, (zero, zero))
-                pdf = dr.select(alpha > 0.0, hair, pdf)
-            return dr.select(active, pdf, 0.0)
+    def _sample_hair(self, ctx, si, sample1, sample2, chord, enabled, active):
+        """The outline's part of ``sample``: a HairSample, the chord's opacity and the
+        hair it meets, drawn with probability alpha (none off the outline)."""
+        hair_on = enabled[1] or enabled[2]
+        n = _width(si)
+        none = HairSample(alpha=dr.zeros(mi.Float, n), null_weight=dr.full(mi.Float, 1.0, n),
+                          hair=dr.zeros(mi.Bool, n), wo=dr.zeros(mi.Vector3f, n),
+                          glossy=dr.zeros(mi.Bool, n), pdf=dr.zeros(mi.Float, n),
+                          weight=dr.zeros(mi.UnpolarizedSpectrum, n))
+        uniform = none.pdf + 0.25 * INV_PI
 
-        def eval_null_transmission(self, si, active=True):
-            chord = self._chord(si, active)
-            alpha, = self._outline(si, chord, lambda shell, p, alpha: (alpha,),
-                                   (dr.zeros(mi.Float, _width(si)),))
-            return mi.UnpolarizedSpectrum(dr.select(active & _not(chord[1]), 1.0 - alpha, 0.0))
-
-        def sample(self, ctx, si, sample1, sample2, active=True):
-            sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
-            enabled = self._enabled(ctx)
-            hair_on = enabled[1] or enabled[2]
-            chord = self._chord(si, active)
-            skin, on_skin, _, _ = chord
-
-            n = _width(si)
-            otherwise = (dr.zeros(mi.Float, n), dr.full(mi.Float, 1.0, n),
-                         dr.zeros(mi.Bool, n), dr.zeros(mi.Vector3f, n),
-                         dr.zeros(mi.Bool, n), dr.zeros(mi.Float, n),
-                         dr.zeros(mi.UnpolarizedSpectrum, n))
-            uniform = otherwise[5] + 0.25 * model.INV_PI
-
-            def outline(shell, p, alpha):
-                """The null event's weight and the hair met on the chord, where one is."""
-                if not enabled[0]:
-                    alpha = dr.select(alpha > 0.0, 1.0, 0.0)
-                if not hair_on:
-                    alpha = otherwise[0]
-                a = dr.detach(alpha)
-                null_weight = otherwise[1]
-                if dr.grad_enabled(alpha):  # its gradient that of 1 - alpha
-                    null_weight = dr.replace_grad(null_weight,
-                                                  (1.0 - alpha) / dr.maximum(1.0 - a, 1e-12))
-                hair = active & (a > 0.0) & (sample1 < a)
-                u = dr.select(hair, sample1 / dr.select(hair, a, 1.0), 0.0)
-                if shell.m_fibre:
-                    wo, glossy = model.sample_fibre(si.wi, p.tangent, p.exponent,
-                                                    shell._p_spec(p), u, sample2)
-                else:
-                    wo = mi.warp.square_to_uniform_sphere(sample2)
-                    glossy = otherwise[4]
-                pdf = shell._hair_pdf(si, p, wo, uniform)
-                hair &= pdf > 0.0
-                value = shell._hair_value(ctx, si, p, wo, enabled, hair)
-                weight = value / dr.select(hair, pdf, 1.0) * (alpha / dr.select(hair, a, 1.0))
-                return a, null_weight, hair, wo, glossy, pdf, weight
-
-            a, null_weight, hair, wo, glossy, pdf, hair_weight = self._outline(
-                si, chord, outline, otherwise)
-            bs = dr.zeros(mi.BSDFSample3f)
-            # the null event, as Mitsuba's mask: weight 1 (its gradient that of 1 - alpha)
-            bs.wo = -si.wi
-            bs.eta = 1.0
-            bs.pdf = 1.0 - a
-            bs.sampled_component = mi.UInt32(0)
-            bs.sampled_type = mi.UInt32(+mi.BSDFFlags.Null)
-            weight = mi.UnpolarizedSpectrum(null_weight)
+        def outline(shell, p, alpha):
+            """The null event's weight and the hair met on the chord, where one is."""
             if not enabled[0]:
-                weight = mi.UnpolarizedSpectrum(0.0)
-            # the hair met on the chord
-            reflect = wo.z >= 0.0
-            kind = dr.select(
-                glossy,
-                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
-                          mi.UInt32(+mi.BSDFFlags.GlossyTransmission)),
-                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
-                          mi.UInt32(+mi.BSDFFlags.DiffuseTransmission)))
-            bs.wo = dr.select(hair, wo, bs.wo)
-            bs.pdf = dr.select(hair, a * pdf, bs.pdf)
-            bs.sampled_component = dr.select(hair, dr.select(glossy, mi.UInt32(2),
-                                                             mi.UInt32(1)), mi.UInt32(0))
-            bs.sampled_type = dr.select(hair, kind, bs.sampled_type)
-            weight = dr.select(hair, hair_weight, weight)
-            # the skin, where the ray reaches it: the coat there, as if it were here
-            cs, cw = self.m_coat.sample(self._coat_ctx(ctx), skin, sample1, sample2, on_skin)
-            bs.wo = dr.select(on_skin, si.to_local(skin.to_world(cs.wo)), bs.wo)
-            bs.pdf = dr.select(on_skin, cs.pdf, bs.pdf)
-            bs.sampled_component = dr.select(on_skin, cs.sampled_component + 3,
-                                             bs.sampled_component)
-            bs.sampled_type = dr.select(on_skin, cs.sampled_type, bs.sampled_type)
-            weight = dr.select(on_skin, cw, weight)
-            ok = active & (bs.pdf > 0.0)
-            return bs, dr.select(ok, weight, 0.0)
+                alpha = dr.select(alpha > 0.0, 1.0, 0.0)
+            if not hair_on:
+                alpha = none.alpha
+            a = dr.detach(alpha)
+            null_weight = none.null_weight
+            if dr.grad_enabled(alpha):  # its gradient that of 1 - alpha
+                null_weight = dr.replace_grad(null_weight,
+                                              (1.0 - alpha) / dr.maximum(1.0 - a, 1e-12))
+            hair = active & (a > 0.0) & (sample1 < a)
+            u = dr.select(hair, sample1 / dr.select(hair, a, 1.0), 0.0)
+            if shell.m_fibre:
+                wo, glossy = fibre.sample_fibre(si.wi, p.tangent, p.exponent,
+                                                shell._p_spec(p), u, sample2)
+            else:
+                wo = mi.warp.square_to_uniform_sphere(sample2)
+                glossy = none.glossy
+            pdf = shell._hair_pdf(si, p, wo, uniform)
+            hair &= pdf > 0.0
+            value = shell._hair_value(ctx, si, p, wo, enabled, hair)
+            weight = value / dr.select(hair, pdf, 1.0) * (alpha / dr.select(hair, a, 1.0))
+            return tuple(HairSample(a, null_weight, hair, wo, glossy, pdf, weight))
 
-        def to_string(self):
-            return (f'FakeFurShell[fibre = {self.m_fibre}, '
-                    f'coat = {type(self.m_coat).__name__}]')
+        return HairSample(*self._outline(si, chord, outline, tuple(none)))
 
-    return FakeFurShell
+    def to_string(self):
+        return (f'FakeFurShell[fibre = {self.m_fibre}, '
+                f'coat = {type(self.m_coat).__name__}]')
+
+
+def make_shell_class(mi):
+    """The ``fakefur_shell`` BSDF class for the active Mitsuba variant."""
+    cls = variant_class(mi.BSDF, FakeFurShellBSDF, 'FakeFurShell')
+    sides = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+    cls.FLAGS_NULL = mi.BSDFFlags.Null | sides
+    cls.FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
+                         | sides)
+    cls.FLAGS_GLOSSY = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission
+                        | sides)
+    return cls

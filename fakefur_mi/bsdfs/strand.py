@@ -68,137 +68,144 @@ import math
 import os
 
 import drjit as dr
+import mitsuba as mi
+import numpy as np
 
-from .. import model
+from . import variant_class
+from .fakefur import color_texture, float_texture
+from ..model import coat, fibre
+from ..model.core import FurParams, HairGeometry, reference_tangent
 from ..params import FakeFurError
 
 STRAND_FLOATS = ('kd', 'ks', 'exponent', 'reflect', 'transmit')
 NORMALIZATIONS = ('goldman', 'fibre')
 
 
-def make_strand_class(mi):
-    """Build the ``fakefur_strand`` BSDF class for the active Mitsuba variant."""
-    from .fakefur import color_texture, float_texture
+class FakeFurStrandBSDF:
+    """The methods of the ``fakefur_strand`` BSDF; :func:`make_strand_class` makes them
+    a subclass of the active variant's ``mi.BSDF``."""
 
-    class FakeFurStrand(mi.BSDF):
-        FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
-                         | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide)
-        FLAGS_GLOSSY = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission
-                        | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide)
+    def __init__(self, props):
+        mi.BSDF.__init__(self, props)
+        self.m_textures = {name: color_texture(mi, props, name)
+                           for name in ('hair_color', 'specular_color')}
+        self.m_textures.update({name: float_texture(mi, props, name)
+                                for name in STRAND_FLOATS})
+        if 'tangents' not in props:
+            raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
+                               'hair directions) is required')
+        path = props.get('tangents')
+        if not os.path.isfile(path):
+            raise FakeFurError(f'fakefur_strand: tangents file "{path}" does not exist')
+        t = np.load(path).astype(np.float32)
+        if t.ndim != 2 or t.shape[1] != 3:
+            raise FakeFurError(f'fakefur_strand: tangents file "{path}" must hold an '
+                               f'(N, 3) array, got shape {t.shape}')
+        self.m_normalization = props.get('normalization', 'goldman')
+        if self.m_normalization not in NORMALIZATIONS:
+            raise FakeFurError('fakefur_strand: "normalization" must be one of '
+                               f'{", ".join(NORMALIZATIONS)}, got '
+                               f'"{self.m_normalization}"')
+        # by the curve's primitive index: fakefur_mi.strands.write gives each strand one
+        # segment; the numpy array itself in scalar variants
+        self.m_tangents = t if mi.Float is float else mi.Float(t.ravel())
+        self.m_count = len(t)
+        self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
+        self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
 
-        def __init__(self, props):
-            import numpy as np
-            mi.BSDF.__init__(self, props)
-            self.m_textures = {name: color_texture(mi, props, name)
-                               for name in ('hair_color', 'specular_color')}
-            self.m_textures.update({name: float_texture(mi, props, name)
-                                    for name in STRAND_FLOATS})
-            if 'tangents' not in props:
-                raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
-                                   'hair directions) is required')
-            path = props.get('tangents')
-            if not os.path.isfile(path):
-                raise FakeFurError(f'fakefur_strand: tangents file "{path}" does not exist')
-            t = np.load(path).astype(np.float32)
-            if t.ndim != 2 or t.shape[1] != 3:
-                raise FakeFurError(f'fakefur_strand: tangents file "{path}" must hold an '
-                                   f'(N, 3) array, got shape {t.shape}')
-            self.m_normalization = props.get('normalization', 'goldman')
-            if self.m_normalization not in NORMALIZATIONS:
-                raise FakeFurError('fakefur_strand: "normalization" must be one of '
-                                   f'{", ".join(NORMALIZATIONS)}, got '
-                                   f'"{self.m_normalization}"')
-            # by the curve's primitive index: fakefur_mi.strands.write gives each strand one
-            # segment; the numpy array itself in scalar variants
-            self.m_tangents = t if mi.Float is float else mi.Float(t.ravel())
-            self.m_count = len(t)
-            self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
-            self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
+    def traverse(self, callback):
+        for name, tex in self.m_textures.items():
+            callback.put(name, tex, mi.ParamFlags.Differentiable)
 
-        def traverse(self, callback):
-            for name, tex in self.m_textures.items():
-                callback.put(name, tex, mi.ParamFlags.Differentiable)
+    def parameters_changed(self, keys=[]):
+        pass
 
-        def parameters_changed(self, keys=[]):
-            pass
+    def _tangent(self, si, active):
+        """The strand's world-space direction."""
+        if mi.Float is float:  # scalar variants: one lane, a Python index
+            return mi.Vector3f(*(float(c) for c in self.m_tangents[si.prim_index]))
+        return dr.gather(mi.Vector3f, self.m_tangents, si.prim_index, active)
 
-        def _tangent(self, si, active):
-            """The strand's world-space direction."""
-            if mi.Float is float:  # scalar variants: one lane, a Python index
-                return mi.Vector3f(*(float(c) for c in self.m_tangents[si.prim_index]))
-            return dr.gather(mi.Vector3f, self.m_tangents, si.prim_index, active)
+    def _lobes(self, ctx, si, wo, active):
+        tx = self.m_textures
+        t_world = self._tangent(si, active)
+        t = reference_tangent(si.to_local(t_world))
+        e, l = si.wi, wo
+        if ctx.mode == mi.TransportMode.Importance:
+            e, l = l, e
+        p = FurParams()
+        for name in STRAND_FLOATS:
+            setattr(p, name, tx[name].eval_1(si, active))
+        p.hair_color = tx['hair_color'].eval(si, active)
+        p.specular_color = tx['specular_color'].eval(si, active)
+        return coat.hair_lobes(p, t, e, l, self.m_normalization == 'fibre')
 
-        def _lobes(self, ctx, si, wo, active):
-            tx = self.m_textures
-            t_world = self._tangent(si, active)
-            t = model.reference_tangent(si.to_local(t_world))
-            e, l = si.wi, wo
-            if ctx.mode == mi.TransportMode.Importance:
-                e, l = l, e
-            p = model.FurParams()
-            for name in STRAND_FLOATS:
-                setattr(p, name, tx[name].eval_1(si, active))
-            p.hair_color = tx['hair_color'].eval(si, active)
-            p.specular_color = tx['specular_color'].eval(si, active)
-            return model.hair_lobes(p, t, e, l, self.m_normalization == 'fibre')
+    def eval(self, ctx, si, wo, active=True):
+        diffuse, glossy = self._lobes(ctx, si, wo, active)
+        value = dr.zeros(mi.UnpolarizedSpectrum)
+        if ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0):
+            value += diffuse
+        if ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1):
+            value += glossy
+        return dr.select(active, value, 0.0)
 
-        def eval(self, ctx, si, wo, active=True):
-            diffuse, glossy = self._lobes(ctx, si, wo, active)
-            value = dr.zeros(mi.UnpolarizedSpectrum)
-            if ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0):
-                value += diffuse
-            if ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1):
-                value += glossy
-            return dr.select(active, value, 0.0)
+    def _frame(self, ctx, si, active):
+        """(E, T, p, p_spec) of the fibre: E the camera side in the transport mode."""
+        tx = self.m_textures
+        t_world = self._tangent(si, active)
+        t = reference_tangent(si.to_local(t_world))
+        p = tx['exponent'].eval_1(si, active)
+        p_spec = fibre.fibre_specular_probability(
+            tx['kd'].eval_1(si, active), tx['hair_color'].eval(si, active),
+            tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active))
+        return t, p, p_spec
 
-        def _frame(self, ctx, si, active):
-            """(E, T, p, p_spec) of the fibre: E the camera side in the transport mode."""
-            tx = self.m_textures
-            t_world = self._tangent(si, active)
-            t = model.reference_tangent(si.to_local(t_world))
-            p = tx['exponent'].eval_1(si, active)
-            p_spec = model.fibre_specular_probability(
-                tx['kd'].eval_1(si, active), tx['hair_color'].eval(si, active),
-                tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active))
-            return t, p, p_spec
+    def pdf(self, ctx, si, wo, active=True):
+        if self.m_normalization != 'fibre':
+            return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
+        # the density samples the lobe about si.wi, in either transport mode
+        t, p, p_spec = self._frame(ctx, si, active)
+        geo = HairGeometry(t, wo, si.wi)
+        return dr.select(active, fibre.fibre_pdf(geo, p, p_spec), 0.0)
 
-        def pdf(self, ctx, si, wo, active=True):
-            if self.m_normalization != 'fibre':
-                return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
-            # the density samples the lobe about si.wi, in either transport mode
+    def eval_pdf(self, ctx, si, wo, active=True):
+        return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
+        bs = dr.zeros(mi.BSDFSample3f)
+        if self.m_normalization == 'fibre':
             t, p, p_spec = self._frame(ctx, si, active)
-            geo = model.HairGeometry(t, wo, si.wi)
-            return dr.select(active, model.fibre_pdf(geo, p, p_spec), 0.0)
+            bs.wo, glossy = fibre.sample_fibre(si.wi, t, p, p_spec, sample1, sample2)
+        else:
+            bs.wo = mi.warp.square_to_uniform_sphere(sample2)
+            glossy = mi.Bool(False)
+        bs.pdf = self.pdf(ctx, si, bs.wo, active)
+        active = active & (bs.pdf > 0)  # not in place
+        bs.eta = 1.0
+        bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
+        reflect = bs.wo.z >= 0
+        bs.sampled_type = dr.select(
+            glossy,
+            dr.select(reflect, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
+                      mi.UInt32(+mi.BSDFFlags.GlossyTransmission)),
+            dr.select(reflect, mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
+                      mi.UInt32(+mi.BSDFFlags.DiffuseTransmission)))
+        value = self.eval(ctx, si, bs.wo, active)
+        return bs, dr.select(active, value / dr.select(active, bs.pdf, 1.0), 0.0)
 
-        def eval_pdf(self, ctx, si, wo, active=True):
-            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+    def to_string(self):
+        return (f'FakeFurStrand[strands = {self.m_count}, '
+                f'normalization = {self.m_normalization}, '
+                + ', '.join(f'{k} = {v}' for k, v in self.m_textures.items()) + ']')
 
-        def sample(self, ctx, si, sample1, sample2, active=True):
-            sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
-            bs = dr.zeros(mi.BSDFSample3f)
-            if self.m_normalization == 'fibre':
-                t, p, p_spec = self._frame(ctx, si, active)
-                bs.wo, glossy = model.sample_fibre(si.wi, t, p, p_spec, sample1, sample2)
-            else:
-                bs.wo = mi.warp.square_to_uniform_sphere(sample2)
-                glossy = mi.Bool(False)
-            bs.pdf = self.pdf(ctx, si, bs.wo, active)
-            active = active & (bs.pdf > 0)  # not in place
-            bs.eta = 1.0
-            bs.sampled_component = dr.select(glossy, mi.UInt32(1), mi.UInt32(0))
-            reflect = bs.wo.z >= 0
-            bs.sampled_type = dr.select(
-                glossy,
-                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.GlossyReflection),
-                          mi.UInt32(+mi.BSDFFlags.GlossyTransmission)),
-                dr.select(reflect, mi.UInt32(+mi.BSDFFlags.DiffuseReflection),
-                          mi.UInt32(+mi.BSDFFlags.DiffuseTransmission)))
-            value = self.eval(ctx, si, bs.wo, active)
-            return bs, dr.select(active, value / dr.select(active, bs.pdf, 1.0), 0.0)
 
-        def to_string(self):
-            return (f'FakeFurStrand[strands = {self.m_count}, '
-                    f'normalization = {self.m_normalization}, '
-                    + ', '.join(f'{k} = {v}' for k, v in self.m_textures.items()) + ']')
-
-    return FakeFurStrand
+def make_strand_class(mi):
+    """The ``fakefur_strand`` BSDF class for the active Mitsuba variant."""
+    cls = variant_class(mi.BSDF, FakeFurStrandBSDF, 'FakeFurStrand')
+    sides = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+    cls.FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
+                         | sides)
+    cls.FLAGS_GLOSSY = (mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.GlossyTransmission
+                        | sides)
+    return cls

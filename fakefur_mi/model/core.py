@@ -1,0 +1,390 @@
+"""Goldman's fake fur model (MODEL.md) as plain functions on Dr.Jit arrays: the core.
+
+Goldman's single-scattering coat alone, as ``docs/MODEL.md`` states it, step by step:
+the reference hair, the opacity alpha(V), the hair's two lobes, the shadows and the
+blend over a Lambertian skin, and the sampling of the highlight. Every other module
+of :mod:`fakefur_mi.model` builds on this one, which imports none of them.
+
+Every function here takes and returns Dr.Jit values of any backend (scalar,
+LLVM, CUDA, with or without AD) and uses no Mitsuba state, so the ``fakefur``
+BSDF, the strand shading and the tests' numpy twin can be read against it line
+by line. Vectors are in the local shading frame, ``N = (0, 0, 1)``; ``E`` points
+to the viewer and ``L`` to the light.
+
+The formulas are written so that they stay finite in float32 on the hard cases
+(grazing angles, ``T`` parallel to ``E``, ``L`` or ``N``, huge densities and
+exponents): sines come from cross products, ``1 - (1 - y)^n`` goes through
+``log1p`` / ``expm1``, and ``B(p)`` through ``lgamma`` or its asymptotic series.
+Inputs to ``log``, ``sqrt`` and divisions are clamped *before* the operation,
+so that the branch ``dr.select`` discards cannot leak NaN into gradients.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import drjit as dr
+
+
+INV_PI = 1.0 / math.pi
+
+
+TWO_OVER_PI2 = 2.0 / (math.pi * math.pi)
+
+
+SQRT_PI = math.sqrt(math.pi)
+
+
+# Below this |cross| or z, a quantity is treated as zero (float32 safe).
+EPS = 1e-7
+
+
+# Smallest positive divisor used for V.z; keeps D A_h |V x T| / V.z finite.
+TINY = 1e-20
+
+
+# Where log1p / expm1 switch from their Taylor series to log / exp.
+SERIES_CUT = 1e-2
+
+
+# B(p) switches from lgamma to its asymptotic series at this exponent.
+BETA_SERIES_P = 16.0
+
+
+
+
+# -- numerics ------------------------------------------------------------------
+
+
+
+def log1p(y):
+    """log(1 + y) for y > -1, accurate for small |y| (5-term series there)."""
+    small = dr.abs(y) < SERIES_CUT
+    ys = dr.select(small, y, 0.0)
+    series = ys * (1.0 - ys * (0.5 - ys * (1.0 / 3.0 - ys * (0.25 - ys * 0.2))))
+    yl = dr.select(small, 1.0, y)
+    return dr.select(small, series, dr.log(dr.maximum(1.0 + yl, TINY)))
+
+
+def expm1(z):
+    """exp(z) - 1 for z <= 0 (any finite z), accurate for small |z|."""
+    small = dr.abs(z) < SERIES_CUT
+    zs = dr.select(small, z, 0.0)
+    series = zs * (1.0 + zs * (0.5 + zs * (1.0 / 6.0 + zs * (1.0 / 24.0 + zs / 120.0))))
+    zl = dr.select(small, 0.0, dr.minimum(z, 80.0))
+    return dr.select(small, series, dr.exp(zl) - 1.0)
+
+
+def smoothstep(a, b, x):
+    """Hermite step from 0 at x = a to 1 at x = b; a hard step at a where b <= a."""
+    wide = b > a
+    t = dr.clip((x - a) / dr.select(wide, b - a, 1.0), 0.0, 1.0)
+    return dr.select(wide, t * t * (3.0 - 2.0 * t), dr.select(x >= a, 1.0, 0.0))
+
+
+def cos_power_integral(p):
+    """B(p) = integral of cos^p over [-pi/2, pi/2] = sqrt(pi) G((p+1)/2) / G(p/2+1).
+
+    lgamma below ``BETA_SERIES_P``; above it the float32 difference of two large
+    lgammas loses digits, so use the series of G(z+1/2)/G(z+1), z = p/2.
+    """
+    low = p < BETA_SERIES_P
+    pl = dr.select(low, dr.maximum(p, 0.0), 0.0)
+    b_low = SQRT_PI * dr.exp(dr.lgamma(0.5 * pl + 0.5) - dr.lgamma(0.5 * pl + 1.0))
+    z = dr.select(low, BETA_SERIES_P, p) * 0.5
+    iz = 1.0 / z
+    series = 1.0 + iz * (-1.0 / 8.0 + iz * (1.0 / 128.0 + iz * (5.0 / 1024.0
+             + iz * (-21.0 / 32768.0))))
+    b_high = SQRT_PI * dr.rsqrt(z) * series
+    return dr.select(low, b_low, b_high)
+
+
+
+
+# -- the reference hair (step 1) -----------------------------------------------
+
+
+
+def hair_area(length, radius_base, radius_tip):
+    """A_h = l (r_b + r_t): the side-on silhouette of a tapered hair of radii r."""
+    return length * (radius_base + radius_tip)
+
+
+def reference_tangent(t):
+    """T = normalize(t), or N = (0, 0, 1) where |t| ~ 0."""
+    n2 = dr.squared_norm(t)
+    ok = n2 > EPS * EPS
+    tn = t * dr.rsqrt(dr.select(ok, n2, 1.0))
+    vec = type(t)
+    return dr.select(ok, tn, vec(0.0, 0.0, 1.0))
+
+
+def comb_tangent(c, lift_degrees):
+    """The hair combed along c (local frame), lifted out of the skin by lift_degrees.
+
+    c is projected into the skin (its z dropped) and normalised to t; the hair is
+    cos(lift) t + sin(lift) N. Where c is (nearly) normal to the skin the projection
+    says no direction: there the hair stands along N.
+    """
+    vec = type(c)
+    n2 = c.x * c.x + c.y * c.y
+    ok = n2 > EPS * EPS
+    inv = dr.rsqrt(dr.select(ok, n2, 1.0))
+    s, co = dr.sincos(lift_degrees * (math.pi / 180.0))
+    return dr.select(ok, vec(c.x * inv * co, c.y * inv * co, s), vec(0.0, 0.0, 1.0))
+
+
+# Hair that lies in the skin makes a layer l T_z thin and dense; below this T_z the
+# layer keeps the height l LAYER_TZ_MIN (and the same crossing count).
+LAYER_TZ_MIN = 0.05
+
+
+def layer_taper(radius_base, radius_tip, z):
+    """w(z) / w_mean for a hair tapering linearly from r_b at the root to r_t at the
+    tip, at the fraction z = height / h of the layer: the share of the mean side-on
+    width A_h / l that the hairs show there."""
+    mean = 0.5 * (radius_base + radius_tip)
+    ok = mean > 0.0
+    return dr.select(ok, (radius_base + (radius_tip - radius_base) * z)
+                     / dr.select(ok, mean, 1.0), 1.0)
+
+
+
+
+# -- opacity (step 2a) ---------------------------------------------------------
+
+
+
+def coverage(v, t, density, area):
+    """x(V) = D A_h g(V), g(V) = |V x T| / V.z (finite: V.z clamped at TINY)."""
+    return density * area * dr.norm(dr.cross(v, t)) / dr.maximum(v.z, TINY)
+
+
+def opacity(x, hair_count):
+    """alpha = 1 - (1 - x/n)^n (n >= 1, base clamped to [0, 1]); 1 - e^-x (n = 0)."""
+    finite = hair_count >= 1.0
+    n = dr.select(finite, hair_count, 1.0)
+    y = dr.minimum(x / n, 1.0 - 6e-8)
+    z = dr.select(finite, n * log1p(-y), -x)
+    return -expm1(z)
+
+
+def opacity_from(v, t, density, area, hair_count):
+    """alpha(V) of MODEL.md; 1 for V.z <= 0 (the grazing limit) unless x = 0."""
+    return opacity(coverage(v, t, density, area), hair_count)
+
+
+
+
+# -- reflectance of the reference hair (step 2b) -------------------------------
+
+
+
+class HairGeometry:
+    """The angles between T, L and E that the reflectance needs.
+
+    c_tl = T.L, c_te = T.E, s_tl = |T x L|, s_te = |T x E|,
+    kappa = cos of the angle between T x L and T x E (0 where undefined),
+    cone = cos of the angle from E to the mirror cone of L.
+    """
+
+    def __init__(self, t, l, e):
+        txl = dr.cross(t, l)
+        txe = dr.cross(t, e)
+        self.c_tl = dr.dot(t, l)
+        self.c_te = dr.dot(t, e)
+        self.s_tl = dr.norm(txl)
+        self.s_te = dr.norm(txe)
+        ss = self.s_tl * self.s_te
+        ok = ss > EPS * EPS
+        self.kappa = dr.select(ok, dr.clip(dr.dot(txl, txe) / dr.select(ok, ss, 1.0),
+                                           -1.0, 1.0), 0.0)
+        self.cone = dr.clip(ss - self.c_tl * self.c_te, -1.0, 1.0)
+
+
+def f_dir(kappa, rho_r, rho_t):
+    """Back (kappa = 1) versus forward (kappa = -1) scattering weight."""
+    return (1.0 + kappa) * 0.5 * rho_r + (1.0 - kappa) * 0.5 * rho_t
+
+
+def f_surface(l_z, d, w_min, w_max):
+    """1 + d (smoothstep(w_min, w_max, L.z) - 1): hair darkening on the shadowed side."""
+    return 1.0 + d * (smoothstep(w_min, w_max, l_z) - 1.0)
+
+
+def psi_diffuse(kd, hair_color, s_tl):
+    """Kajiya-Kay diffuse K_d C_h |T x L| 2/pi^2 (hemispherical albedo K_d C_h)."""
+    return hair_color * (kd * s_tl * TWO_OVER_PI2)
+
+
+def cone_lobe(cone, p):
+    """max(0, cone)^p / (2 pi B(p)): the highlight's longitudinal profile, normalised.
+
+    Zero where cone <= 0 also for p = 0, matching B(p)'s domain [-pi/2, pi/2].
+    """
+    pos = cone > 0.0
+    c = dr.select(pos, cone, 1.0)
+    lobe = dr.exp(p * dr.log(c))
+    return dr.select(pos, lobe, 0.0) / (2.0 * math.pi * cos_power_integral(p))
+
+
+def psi_specular(ks, specular_color, cone, p):
+    """K_s C_p max(0, cone)^p / (2 pi B(p))."""
+    return specular_color * (ks * cone_lobe(cone, p))
+
+
+
+
+# -- shadows and the blend (steps 2c-2e) ---------------------------------------
+
+
+
+def hair_shadow(shadow, alpha_l):
+    """1 - s alpha(L): the light that reaches the reference hair."""
+    return 1.0 - shadow * alpha_l
+
+
+def lambda_skin(kd_skin, skin_color, alpha_l, l_z):
+    """(1 - alpha(L)) K_skin C_s L.z / pi: Lambertian skin under the hair's shadow."""
+    return skin_color * ((1.0 - alpha_l) * kd_skin * dr.maximum(l_z, 0.0) * INV_PI)
+
+
+def blend(alpha_e, hair, skin):
+    """alpha(E) lambda_hair + (1 - alpha(E)) lambda_skin."""
+    return hair * alpha_e + skin * (1.0 - alpha_e)
+
+
+
+
+# -- sampling ------------------------------------------------------------------
+
+
+
+def horizon_arc(c_tl, s_tl, t_z):
+    """phi_max in [0, pi]: on the cone of directions L with T.L = c_tl (|T x L| = s_tl),
+    L.z = mu + rho cos(phi) with mu = c_tl T.z, rho = s_tl sqrt(1 - T.z^2) (phi about T,
+    from the skin normal's side), so the cone is above the skin for |phi| < phi_max."""
+    mu = c_tl * t_z
+    rho = s_tl * dr.sqrt(dr.maximum(1.0 - t_z * t_z, 0.0))
+    flat = rho <= EPS
+    cos_max = dr.select(flat, dr.select(mu > 0.0, -1.0, 1.0),
+                        dr.clip(-mu / dr.select(flat, 1.0, rho), -1.0, 1.0))
+    return dr.acos(cos_max)
+
+
+def sample_cone(e, t, p, u_r, u_a, u_phi):
+    """Sample L around the mirror cone of E: offset beta ~ cos^p, azimuth uniform over
+    the part of the cone above the skin.
+
+    beta is drawn exactly from cos^p on [-pi/2, pi/2] by Ulrich's method: with
+    u_r, u_a uniform, sin(beta) = sqrt(1 - u_r^(2/p)) cos(2 pi u_a). The hair
+    angle of L is theta_L = pi - theta_E - beta; samples with theta_L outside
+    [0, pi], or whose cone lies wholly below the skin, are invalid (the returned flag
+    is False). The azimuth about T is uniform in (-phi_max, phi_max)
+    (:func:`horizon_arc`), measured from the skin normal's side of T, so that no
+    sample is spent below the skin (where the BSDF is zero). Returns (L, valid).
+    """
+    c_te = dr.dot(t, e)
+    s_te = dr.norm(dr.cross(t, e))
+    # 1 - u^(2/p) = -expm1(2 ln u / p); p = 0 gives the arcsine law of u = sin(beta).
+    z = 2.0 * dr.log(dr.maximum(u_r, TINY)) / dr.maximum(p, TINY)
+    r2 = dr.clip(-expm1(dr.maximum(z, -1e30)), 0.0, 1.0)
+    s_b = dr.sqrt(r2) * dr.cos(2.0 * math.pi * u_a)
+    c_b = dr.sqrt(dr.maximum(1.0 - s_b * s_b, 0.0))
+    # theta_L = pi - (theta_E + beta)
+    c_l = s_te * s_b - c_te * c_b
+    s_l = s_te * c_b + c_te * s_b
+    phi_max = horizon_arc(c_l, dr.abs(s_l), t.z)
+    valid = (s_l >= 0.0) & (phi_max > 0.0)
+    s_phi, c_phi = dr.sincos(phi_max * (2.0 * u_phi - 1.0))
+    # n: the skin normal's direction about T (any unit vector normal to T where T = N)
+    vec = type(t)
+    n = vec(-t.z * t.x, -t.z * t.y, 1.0 - t.z * t.z)
+    n2 = dr.squared_norm(n)
+    a, _ = coordinate_system(t)
+    n = dr.select(n2 > EPS * EPS, n * dr.rsqrt(dr.select(n2 > EPS * EPS, n2, 1.0)), a)
+    b = dr.cross(t, n)
+    l = t * c_l + (n * c_phi + b * s_phi) * s_l
+    return l, valid
+
+
+def cone_pdf(geo, p, t_z):
+    """Solid-angle density of ``sample_cone``: cos^p(beta) / (2 phi_max B(p) |T x L|)
+    above the skin, phi_max the cone's arc there (:func:`horizon_arc`)."""
+    phi_max = horizon_arc(geo.c_tl, geo.s_tl, t_z)
+    arc = math.pi / dr.maximum(phi_max, EPS)
+    return dr.select(phi_max > 0.0, cone_lobe(geo.cone, p) * arc, 0.0) / dr.maximum(
+        geo.s_tl, EPS)
+
+
+def coordinate_system(n):
+    """Two unit vectors orthogonal to unit n and to each other (Duff et al. 2017)."""
+    sign = dr.select(n.z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + n.z)
+    b = n.x * n.y * a
+    vec = type(n)
+    return (vec(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+            vec(b, sign + n.y * n.y * a, -n.y))
+
+
+def square_to_cosine_hemisphere(u):
+    """Cosine-weighted direction on the upper hemisphere (Malley: r = sqrt(u.x))."""
+    r = dr.sqrt(u.x)
+    s, c = dr.sincos(2.0 * math.pi * u.y)
+    return r * c, r * s, dr.sqrt(dr.maximum(1.0 - u.x, 0.0))
+
+
+
+
+# -- the coat at a point -------------------------------------------------------
+
+
+
+Spectrum = Any   # a Dr.Jit spectrum (mi.UnpolarizedSpectrum) or a Python float
+Float = Any      # a Dr.Jit float (mi.Float) or a Python float
+Vector = Any     # a Dr.Jit 3-vector in the local shading frame
+
+
+@dataclass(eq=False, slots=True)
+class FurParams:
+    """The coat's parameters at a skin point, as the model's functions read them.
+
+    Goldman's (MODEL.md, Table 1) first; then the options beyond his model, each None
+    (or False) where the coat has not got it, so that the functions of
+    :mod:`fakefur_mi.model.coat` take Goldman's path there. A coat fills in what its
+    functions need: the fur layer's ends (``layer_params``), say, only density, the
+    hair's geometry, tangent and the skin's shape.
+    """
+    # Goldman's coat
+    hair_color: Spectrum = None       # C_h
+    skin_color: Spectrum = None       # C_s
+    specular_color: Spectrum = None   # C_p
+    kd: Float = None                  # K_d
+    ks: Float = None                  # K_s
+    exponent: Float = None            # p
+    kd_skin: Float = None             # K_skin
+    density: Float = None             # D
+    hair_area: Float = None           # A_h
+    hair_count: Float = None          # n_i (0: the n -> infinity limit)
+    shadow: Float = None              # s
+    reflect: Float = None             # rho_r
+    transmit: Float = None            # rho_t
+    surface_attenuation: Float = None   # d
+    surface_cos_min: Float = None       # w_min
+    surface_cos_max: Float = None       # w_max
+    tangent: Vector = None            # T, unit, in the local frame
+    # the hair's geometry (A_h = l (r_b + r_t)): curved skin and the layer need it
+    length: Optional[Float] = None
+    radius_base: Optional[Float] = None
+    radius_tip: Optional[Float] = None
+    # multiple scattering (fakefur_mi.model.multiple)
+    multiple_scattering: bool = False
+    # curved skin (fakefur_mi.model.curved): (k_xx, k_xy, k_yy), the shape operator in
+    # the shading frame, and the hair field's divergence delta
+    curvature: Optional[tuple] = None
+    divergence: Optional[Float] = None
+    # the coat split with strands (fakefur_mi.model.split.Share)
+    lod: Optional[Any] = None
+    # where a chord through the layer meets its hair: [(probability, LayerEnd)]
+    # (fakefur_mi.model.layer.layer_chord), on the fur layer's outline only
+    layer_hairs: Optional[list] = None
