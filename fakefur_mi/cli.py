@@ -329,15 +329,34 @@ def output_folder(text):
 
 
 def cmd_view(args):
-    import asyncio
-    import webbrowser
     try:
-        from .webview import ViewServer
         import aiohttp  # noqa: F401
     except ImportError:
         raise CLIError('fakefur view serves its page with aiohttp, which is not installed: '
                        'pip install "fakefur_mi[view]"') from None
+    # Ctrl-C. Each frame's mi.render installs Mitsuba's own SIGINT handler, which logs
+    # through Mitsuba's logger (a Python appender here, log_to_stderr) from inside the
+    # signal handler, on whichever thread the signal interrupts: with the render thread
+    # in Python that deadlocked (the GIL against the logger's lock; the suite's Ctrl-C
+    # test hung on both sides of it). So SIGINT is blocked here, before Dr.Jit or the
+    # server start a thread (they inherit the mask), and one thread takes it with
+    # sigwait and stops the server: no handler runs in a signal's context.
+    main_thread = threading.current_thread() is threading.main_thread()
+    if main_thread:
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        return _serve_view(args, main_thread)
+    finally:
+        if main_thread:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+
+def _serve_view(args, main_thread):
+    """cmd_view's server, with SIGINT blocked where it runs in the main thread."""
+    import asyncio
+    import webbrowser
     from .viewer import View, ViewError
+    from .webview import ViewServer
     variant = use_variant(args.variant)
     if not (variant.endswith('_rgb') and variant.split('_')[0] in ('llvm', 'cuda')):
         raise CLIError(f'fakefur view needs an llvm_*_rgb or cuda_*_rgb variant (a frame '
@@ -357,6 +376,13 @@ def cmd_view(args):
             sys.platform in ('darwin', 'win32')
         if shows and not args.no_browser:
             threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+        if main_thread:
+            threading.Thread(target=stop_on_sigint, daemon=True,
+                             name='fakefur-sigint').start()
+
+    def stop_on_sigint():
+        signal.sigwait({signal.SIGINT})
+        server.stop()
 
     try:
         asyncio.run(server.serve(ready))
