@@ -76,7 +76,7 @@ def main():
     from fakefur_mi.images import tonemap
     from fakefur_mi.scene import set_variant
     from fakefur_mi.fit import fit_scene
-    import speed_vs_error as B
+    import cases as B
     variant = set_variant('llvm_ad_rgb')
     os.makedirs(OUT, exist_ok=True)
     work = os.path.join(OUT, 'fit_strands')

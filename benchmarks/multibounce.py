@@ -41,7 +41,7 @@ import numpy as np
 
 from common import (HERE, RESULTS, fresh_process_times, machine, render_times, save_report,
                     set_up)
-from speed_vs_error import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
+from cases import (curved_scene, dachshund_case, errors, layer_scene, object_mask,
                             shape_mask, silhouette_band, sphere_case, time_to_reach,
                             timed_render)
 

@@ -6,7 +6,7 @@ on a 40 x 40 patch of strands (fakefur_mi.strands), against alpha(E) of MODEL.md
 (solid) and alpha with the round end caps of Mitsuba's curves added (dashed).
 Writes benchmarks/results/opacity.png and prints the table.
 
-    .venv/bin/python benchmarks/opacity.py
+    .venv/bin/python benchmarks/validation/opacity.py
 """
 
 import math
@@ -17,7 +17,8 @@ import tempfile
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, os.path.dirname(HERE))  # benchmarks/
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(HERE)), 'tests'))  # measure.py
 
 CASES = [(40.0, (1, 1, 3)), (250.0, (1, 1, 3)), (120.0, (1, 0, 0.3)), (250.0, (0, 1, 0.6))]
 LENGTH, RB, RT = 1.0, 0.003, 0.003
@@ -37,6 +38,7 @@ def main():
     from fakefur_mi.scene import set_variant
     set_variant(None)
     from fakefur_mi import strands as S
+    import measure
     patch = {'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(20.0)}
     thetas = np.arange(0, 86, 5)
     fine = np.linspace(0, 85, 200)
@@ -63,7 +65,7 @@ def main():
                                      + density * caps / view(th)[2])) for th in fine]
             meas = []
             for th in thetas:
-                f, se = S.measured_coverage(scene, view(th), 8.0, 200000, seed=int(th))
+                f, se = measure.measured_coverage(scene, view(th), 8.0, 200000, seed=int(th))
                 a, x = model_alpha(view(th), t, density, st.hair_area)
                 ac = 1 - math.exp(-(x + density * caps / view(th)[2]))
                 meas.append((f, se))
@@ -80,8 +82,9 @@ def main():
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc='upper left')
     fig.tight_layout()
-    os.makedirs(os.path.join(HERE, 'results'), exist_ok=True)
-    fig.savefig(os.path.join(HERE, 'results', 'opacity.png'), dpi=110)
+    from common import RESULTS
+    os.makedirs(RESULTS, exist_ok=True)
+    fig.savefig(os.path.join(RESULTS, 'opacity.png'), dpi=110)
     print('wrote benchmarks/results/opacity.png')
 
 
