@@ -100,3 +100,23 @@ def test_fit_transforms_come_from_params():
             hi = np.inf if p.hi is None else p.hi
             assert back == pytest.approx(min(max(1.7, lo), hi))
             assert float(dr.slice(lat.project(mi.Float(1e3)))) == pytest.approx(min(1e3, hi))
+
+
+def test_plugin_reference_is_generated_from_the_doc_blocks():
+    """docs/plugins.md is what docs/make_plugin_reference.py makes from the plugins' doc
+    blocks now (so it follows them, and through them params.py), with every parameter
+    of params.py in the fakefur section."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        'make_plugin_reference', os.path.join(ROOT, 'docs', 'make_plugin_reference.py'))
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    text = gen.page()
+    assert open(os.path.join(ROOT, 'docs', 'plugins.md')).read() == text
+    section = text[text.index('## Fake fur'):text.index('## The fur layer')]
+    rows = [line for line in section.splitlines() if line.startswith('| `')]
+    names = {n for row in rows for n in re.findall(r'`(\w+)`', row.split(' | ')[0])}
+    assert names == set(P.ALL_PARAMS), names ^ set(P.ALL_PARAMS)
+    for row in rows:
+        for name in re.findall(r'`(\w+)`', row.split(' | ')[0]):
+            assert P.default_text(name) in row, (name, row)
