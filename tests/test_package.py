@@ -78,9 +78,44 @@ def test_installed_render_from_anywhere(installed, tmp_path):
         'fakefur: error: fakefur view serves its page with aiohttp, which is not installed: '
         'pip install "fakefur_mi[view]"')
     # the entry point that Mitsuba 3.10 uses, and what it does
-    code = ('import importlib.metadata as m, mitsuba as mi; '
+    # (PR #1943): its value is a module, imported when a variant becomes active and
+    # reloaded on each change of variant; each import registers for the variant
+    code = ('import importlib, importlib.metadata as m, mitsuba as mi; '
             'ep = [e for e in m.entry_points(group="mitsuba") if e.name == "fakefur"]; '
-            'assert len(ep) == 1, ep; mi.set_variant("scalar_rgb"); ep[0].load()(); '
-            'print(mi.load_dict({"type": "fakefur"}))')
+            'assert len(ep) == 1, ep; mi.set_variant("scalar_rgb"); '
+            'mod = importlib.import_module(ep[0].value); '
+            'print(mi.load_dict({"type": "fakefur"})); '
+            'mi.set_variant("scalar_spectral"); importlib.reload(mod); '
+            'print(mi.variant(), type(mi.load_dict({"type": "fakefur_shell", '
+            '"coat": {"type": "fakefur", "length": 0.1, "radius_base": 1e-3, '
+            '"radius_tip": 1e-3}, "skin": {"type": "sphere"}, '
+            '"layer": {"type": "sphere"}})).__name__)')
     r = run([str(env_dir / 'bin' / 'python'), '-c', code], cwd=tmp_path, env=clean)
     assert r.stdout.startswith('FakeFur[')
+    assert r.stdout.strip().splitlines()[-1] == 'scalar_spectral FakeFurShell'
+
+
+def test_the_entry_points_module_registers_on_import_and_reload():
+    """Mitsuba 3.10's discovery (PR #1943) imports the entry point's module when a
+    variant becomes active and reloads it on each change: each import registers the
+    plugins for the active variant. In a fresh process, as Mitsuba would do it, with
+    the module named by the package's own metadata."""
+    import tomllib
+    with open(os.path.join(ROOT, 'pyproject.toml'), 'rb') as fh:
+        value = tomllib.load(fh)['project']['entry-points']['mitsuba']['fakefur']
+    assert ':' not in value  # a module, not a function
+    code = ('import importlib, sys, mitsuba as mi\n'
+            'mi.set_variant("scalar_rgb")\n'
+            'mod = importlib.import_module(sys.argv[1])\n'
+            'print(type(mi.load_dict({"type": "fakefur"})).__name__, mi.variant())\n'
+            'mi.set_variant("llvm_ad_rgb")\n'
+            'importlib.reload(mod)\n'
+            'print(type(mi.load_dict({"type": "fakefur_strand", "tangents": sys.argv[2]}))'
+            '.__name__, mi.variant())\n')
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        tangents = os.path.join(tmp, 't.npy')
+        np.save(tangents, np.array([[0.0, 0.0, 1.0]], np.float32))
+        r = run([sys.executable, '-c', code, value, tangents], cwd=tmp,
+                env=dict(os.environ, PYTHONPATH=ROOT))
+    assert r.stdout.split('\n')[:2] == ['FakeFur scalar_rgb', 'FakeFurStrand llvm_ad_rgb']
