@@ -16,8 +16,8 @@ no hair.
 
 The layer's shadow rays must pass the shell's null transmission, which Mitsuba's
 ``path`` and ``prb`` integrators do not do: they become ``volpath`` and
-``prbvolpath`` with the same ``max_depth`` and ``rr_depth`` (no other setting is
-carried: give ``volpath`` yourself to keep one). Any other integrator is refused.
+``prbvolpath`` with the same ``max_depth``, ``rr_depth`` and ``hide_emitters`` (all
+that those two take) and the same id. Any other integrator is refused.
 """
 
 import re
@@ -253,7 +253,8 @@ def shell_shape(mi, shape, coat):
 
 def volumetric(mi, integrator):
     """``integrator`` if it passes null transmission along shadow rays; ``path`` and
-    ``prb`` as ``volpath`` and ``prbvolpath`` with their max_depth and rr_depth."""
+    ``prb`` as ``volpath`` and ``prbvolpath`` with every property they take (their
+    max_depth, rr_depth and hide_emitters, the same in both) and the same id."""
     name = integrator.class_name() if hasattr(integrator, 'class_name') else ''
     text = str(integrator)
     name = name or text.split('[')[0].strip()
@@ -264,12 +265,14 @@ def volumetric(mi, integrator):
         raise FakeFurError(f'fakefur: the fur layer needs an integrator that takes null '
                            f'transmission along shadow rays (volpath, prbvolpath, or path and '
                            f'prb, which become those); this scene has {name or text}')
-    d = {'type': kind}
+    d = {'type': kind, 'hide_emitters': bool(integrator.hide_emitters)}
     for key in ('max_depth', 'rr_depth'):
         m = re.search(key + r'\s*=\s*(\d+)', text)
         if m:
             value = int(m.group(1))
             d[key] = -1 if value >= 2 ** 31 else value
+    if integrator.id():
+        d['id'] = integrator.id()
     return mi.load_dict(d)
 
 
@@ -282,7 +285,9 @@ def with_layer(scene):
     pairs = coated(scene)
     if not pairs:
         return scene
-    d = {'type': 'scene', 'integrator': volumetric(mi, scene.integrator())}
+    integrator = volumetric(mi, scene.integrator())
+    # under its own id: Mitsuba renames a loaded object to its key
+    d = {'type': 'scene', integrator.id() or 'integrator': integrator}
     for i, sensor in enumerate(scene.sensors()):
         d[f'sensor_{i}'] = sensor
     for i, emitter in enumerate(scene.emitters()):

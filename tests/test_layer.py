@@ -856,3 +856,69 @@ def test_outline_gradient_matches_finite_differences(variant_llvm_ad_rgb):
     grad = float(dr.grad(params[key])[0])
     assert fd != 0.0
     assert abs(grad - fd) < 0.05 * abs(fd), (grad, fd)
+
+
+def integrator_properties(integrator):
+    """(max_depth, rr_depth, hide_emitters, id) of a path or volpath integrator (from its
+    text: Mitsuba's C++ integrators hold the depths privately) or of a prb or prbvolpath
+    one (Python integrators, with the depths as attributes)."""
+    text = str(integrator)
+    if hasattr(integrator, 'rr_depth'):
+        depths = [int(integrator.max_depth), int(integrator.rr_depth)]
+    else:
+        depths = [int(re.search(k + r'\s*=\s*(\d+)', text).group(1))
+                  for k in ('max_depth', 'rr_depth')]
+    depths = [-1 if d >= 2 ** 31 else d for d in depths]
+    return (*depths, bool(integrator.hide_emitters), integrator.id())
+
+
+@pytest.mark.parametrize('kind, volumetric_kind', [('path', 'VolumetricSimplePath'),
+                                                   ('prb', 'PRBVolpath')])
+@pytest.mark.parametrize('prop, value', [('max_depth', 7), ('max_depth', -1), ('rr_depth', 2),
+                                         ('hide_emitters', True), ('id', 'my_integrator')])
+def test_the_loaders_keep_every_property_of_the_integrator(variant_llvm_ad_rgb, kind,
+                                                          volumetric_kind, prop, value):
+    """path and prb become volpath and prbvolpath under the layer with every property
+    they take, each set alone to a value other than its default: the new integrator
+    has it, and the others at their defaults, as the scene without the layer has them."""
+    d = sphere_scene(coat(shell=False))
+    d['integrator'] = {'type': kind, prop: value}
+    plain = mi.load_dict(d)
+    d['ball']['bsdf']['shell'] = True
+    layered = fakefur_mi.load_dict(d)
+    assert str(layered.integrator()).startswith(volumetric_kind + 'Integrator')
+    assert integrator_properties(layered.integrator()) == \
+        integrator_properties(plain.integrator())
+
+
+@pytest.mark.parametrize('variant', ['llvm_ad_rgb', 'scalar_rgb'])
+def test_a_coat_that_asks_for_the_layer_says_so_under_mitsubas_own_loader(variant, capfd):
+    """mi.load_dict cannot grow the shell: the coat that asks for it warns once, when a
+    render first evaluates it, naming the package's loaders; the package's loader grows
+    it, and then nothing is said. Its image is the coat's alone, as the coat without
+    "shell" renders it."""
+    from conftest import set_variant_or_skip
+    set_variant_or_skip(variant)
+
+    def logged():
+        out = capfd.readouterr()
+        return out.out + out.err
+
+    res = 8 if variant.startswith('scalar') else 48
+    d = sphere_scene(coat(), integrator='path', res=res)
+    d['ball']['bsdf']['id'] = 'fur'
+    logged()
+    plain = mi.load_dict(d)
+    images = [np.array(mi.render(plain, spp=2, seed=s)) for s in (0, 1)]
+    log = logged()
+    assert log.count('fakefur: the coat "fur" asks for the fur layer ("shell"), which this '
+                     'scene has not got') == 1, log
+    assert 'fakefur_mi.load_file' in log
+    d_off = sphere_scene(coat(shell=False), integrator='path', res=res)
+    alone = np.array(mi.render(mi.load_dict(d_off), spp=2, seed=0))
+    # the same render but for float32 round-off (the LLVM backend's parallel sums)
+    assert np.allclose(images[0], alone, rtol=1e-5, atol=1e-6)
+    logged()
+    grown = fakefur_mi.load_dict(d)
+    mi.render(grown, spp=1)
+    assert 'asks for the fur layer' not in logged()

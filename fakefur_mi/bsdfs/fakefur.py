@@ -74,8 +74,8 @@ Fake fur (:monosp:`fakefur`)
      ``fakefur_mi.load_dict``, the ``fakefur`` command) grow an offset shell of the
      hairs' height over the shape, where rays that pass the skin meet hairs
      (``fakefur_shell``; needs ``length``; ``path``/``prb`` become
-     ``volpath``/``prbvolpath``). Mitsuba's own loaders cannot add a shape: there it
-     does nothing. (Default: false)
+     ``volpath``/``prbvolpath``). Mitsuba's own loaders cannot add a shape: there the
+     coat renders without it and warns once. (Default: false)
  * - curved
    - |bool|
    - Curved skin: the loaders (as for ``shell``) measure the skin's curvature (per
@@ -447,6 +447,19 @@ class FakeFurBSDF:
         """Whether a loader has grown this coat's fur layer."""
         return self.m_layer_grown
 
+    def _say_no_layer(self):
+        """Warn once that the coat asks for the fur layer and renders without it: a scene
+        loaded by Mitsuba's own loaders, which cannot add the shell. Said when the coat
+        is first evaluated (as a render traces it), after any loader of the package
+        would have grown the layer."""
+        if not self.m_layer_warned:
+            self.m_layer_warned = True
+            mi.Log(mi.LogLevel.Warn,
+                   f'fakefur: the coat "{self.id()}" asks for the fur layer ("shell"), '
+                   'which this scene has not got: Mitsuba\'s own loaders cannot add its '
+                   'shell. Load the scene with fakefur_mi.load_file / load_dict (or '
+                   'fakefur_mi.with_layer), or render it with the fakefur command')
+
     def mark_layer_grown(self):
         """Said by the loaders once the layer is grown: its height is fixed from then
         on, and a change of LAYER_HEIGHT_PARAMS is warned about."""
@@ -558,6 +571,8 @@ class FakeFurBSDF:
     def fur_params(self, si, active):
         """The textures' values at si (what model.coat.eval_lobes reads);
         the fur layer (fakefur_shell) reads its hair here too."""
+        if self.m_shell and not self.m_layer_grown:
+            self._say_no_layer()
         tx = self.m_textures
         p = FurParams()
         p.hair_color = tx['hair_color'].eval(si, active)
