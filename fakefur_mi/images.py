@@ -38,9 +38,19 @@ def srgb_to_linear(x):
     return _colour().cctf_decoding(np.asarray(x, np.float64), function='sRGB')
 
 
+def as_rgb(img):
+    """An image (H, W, C) as RGB (H, W, 3): a mono variant's luminance (C = 1) as grey,
+    the first three channels of any other."""
+    img = np.asarray(img)
+    if img.ndim == 3 and img.shape[-1] == 1:
+        return np.repeat(img, 3, axis=-1)
+    return img[..., :3]
+
+
 def tonemap(img):
-    """Linear RGB -> 8-bit sRGB (clipped to [0, 1]), as a uint8 array (H, W, 3)."""
-    return (linear_to_srgb(np.asarray(img)[..., :3]) * 255 + 0.5).astype(np.uint8)
+    """Linear RGB (or a mono variant's luminance) -> 8-bit sRGB (clipped to [0, 1]), as a
+    uint8 array (H, W, 3)."""
+    return (linear_to_srgb(as_rgb(img)) * 255 + 0.5).astype(np.uint8)
 
 
 def umask_mode():
@@ -147,13 +157,13 @@ def atomic_outputs(paths):
 
 def write_exr(path, img, meta=None, layers=None):
     """A linear RGB EXR with ``meta`` as fakefur_* header attributes (and extra
-    RGB ``layers``, name -> image)."""
+    RGB ``layers``, name -> image); a mono variant's luminance is written as grey."""
     import OpenEXR
     header = {'compression': OpenEXR.ZIP_COMPRESSION, 'type': OpenEXR.scanlineimage}
     header.update({f'fakefur_{k}': v for k, v in (meta or {}).items()})
-    channels = {'RGB': np.ascontiguousarray(np.asarray(img)[..., :3], dtype=np.float32)}
+    channels = {'RGB': np.ascontiguousarray(as_rgb(img), dtype=np.float32)}
     for name, layer in (layers or {}).items():
-        channels[f'{name}.RGB'] = np.ascontiguousarray(layer[..., :3], dtype=np.float32)
+        channels[f'{name}.RGB'] = np.ascontiguousarray(as_rgb(layer), dtype=np.float32)
     OpenEXR.File(header, channels).write(path)
 
 

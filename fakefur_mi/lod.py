@@ -209,12 +209,29 @@ def lod_texture(cam, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,
             'tan_half_x': cam.tan_half_x, 'tan_half_y': cam.tan_half_y, 'width': cam.width}
 
 
+def jit_variant(mi):
+    """The active variant where it is a JIT one; for a scalar variant the llvm_ad_ (or
+    cuda_ad_) variant of the same colour, which growing strands needs."""
+    import drjit as dr
+    variant = mi.variant()
+    if not variant.startswith('scalar_'):
+        return variant
+    colour = variant.split('_', 1)[1]
+    for backend, prefix in ((dr.JitBackend.LLVM, 'llvm_ad_'), (dr.JitBackend.CUDA, 'cuda_ad_')):
+        if prefix + colour in mi.variants() and dr.has_backend(backend):
+            return prefix + colour
+    raise ValueError(f'lod: growing the hybrid\'s strands needs a JIT variant beside '
+                     f'{variant} (llvm_ad_{colour} or cuda_ad_{colour}), and this Mitsuba '
+                     'has none that runs here')
+
+
 def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
                  hair_pixels=1.0, silhouette=0.2, normalization='goldman', tangent=None):
     """(scene dict, Strands): ``fur_scene``'s fakefur coat on ``shape_key`` split for
     its camera: strands (written to ``workdir``) where w > 0, fakefur of density
     (1 - w) D on the skin. The coat needs ``length``, ``radius_base``, ``radius_tip``
-    and a constant ``density``; ``tangent`` as for strands.grow."""
+    and a constant ``density``; ``tangent`` as for strands.grow. In a scalar variant
+    the strands are grown in its JIT twin (:func:`jit_variant`)."""
     import mitsuba as mi
     from . import strands as S
     scene = dict(fur_scene)
@@ -233,17 +250,20 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
     radius = 0.5 * (rb + rt)
     skin = dict(shape)
     skin.pop('bsdf')
-    mesh = mi.load_dict(skin)
-    full = S.grow(mesh, density, length, rb, rt, seed=seed,
-                  **({} if tangent is None else {'tangent': tangent}))
-    keep = np.zeros(len(full), bool)
     rng = np.random.default_rng(seed + 1)
-    if len(full):
-        # the weight at each root, from the skin's normal there
-        w = np.array(strand_weight(cam, mi.Point3f(full.roots.T),
-                                   mi.Vector3f(full.normals.T), density, radius, **kw))
-        w = np.broadcast_to(w, (len(full),))
-        keep = rng.random(len(full)) < w
+    # growing and weighing the roots takes arrays of points: in a scalar variant, in the
+    # JIT variant of the same colour (the strands and the weights are numpy arrays)
+    with mi.scoped_set_variant(jit_variant(mi)):
+        mesh = mi.load_dict(skin)
+        full = S.grow(mesh, density, length, rb, rt, seed=seed,
+                      **({} if tangent is None else {'tangent': tangent}))
+        keep = np.zeros(len(full), bool)
+        if len(full):
+            # the weight at each root, from the skin's normal there
+            w = np.array(strand_weight(cam, mi.Point3f(full.roots.T),
+                                       mi.Vector3f(full.normals.T), density, radius, **kw))
+            w = np.broadcast_to(w, (len(full),))
+            keep = rng.random(len(full)) < w
     kept = S.Strands(full.roots[keep], full.tangents[keep], full.length, full.radius_base,
                      full.radius_tip, full.seconds, full.normals[keep])
     os.makedirs(workdir, exist_ok=True)

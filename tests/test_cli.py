@@ -52,6 +52,32 @@ def test_render_writes_exr_and_png(tmp_path):
     assert not [f for f in os.listdir(tmp_path / 'sub') if f.startswith('.fakefur-')]
 
 
+@pytest.mark.parametrize('variant', ['llvm_ad_mono', 'llvm_ad_spectral'])
+def test_render_writes_its_png_in_mono_and_spectral_variants(variant, tmp_path):
+    """A mono variant's image is luminance (one channel): the EXR and the PNG are grey,
+    the PNG the sRGB of the EXR; the close-up (its coat with the fur layer) in both."""
+    from fakefur_mi.images import read_exr
+    from PIL import Image
+    import mitsuba as mi
+    if variant not in mi.variants():
+        pytest.skip(f'{variant} is not built into this Mitsuba')
+    out = tmp_path / 'closeup.exr'
+    r = fakefur('render', os.path.join(ROOT, 'scenes', 'dachshund_closeup.xml'), '-o',
+                str(out), '--spp', '2', '--res', '24x16', '--variant', variant)
+    assert r.returncode == 0, r.stderr
+    img, _ = read_exr(str(out))
+    png = np.array(Image.open(tmp_path / 'closeup.png'))
+    assert img.shape == (16, 24, 3) and png.shape == (16, 24, 3)
+    assert np.all(np.isfinite(img)) and img.mean() > 0.01
+    if variant.endswith('_mono'):
+        assert np.array_equal(img[..., 0], img[..., 1]) and np.array_equal(img[..., 0],
+                                                                          img[..., 2])
+    expected = np.clip(img, 0, 1)
+    expected = np.where(expected <= 0.0031308, 12.92 * expected,
+                        1.055 * expected ** (1 / 2.4) - 0.055) * 255
+    assert np.max(np.abs(png - expected)) <= 1.0
+
+
 def test_render_defaults(tmp_path):
     """A bare `fakefur render` renders Figure 4 with the fastest variant."""
     r = fakefur('render', '--spp', '1', '--res', '16x8', cwd=tmp_path)

@@ -444,7 +444,10 @@ class FakeFurShellBSDF:
         def outline(shell, p, alpha):
             hair = no_hair
             if hair_on:
-                hair = alpha * shell._hair_value(ctx, si, p, wo, enabled, active)
+                # the spectrum's own type: Float times a Spectrum is Dr.Jit's plain array,
+                # which the branch's other side (a Spectrum) must match
+                hair = mi.UnpolarizedSpectrum(
+                    alpha * shell._hair_value(ctx, si, p, wo, enabled, active))
             return alpha, hair
 
         alpha, hair = self._outline(si, chord, outline, (dr.zeros(mi.Float, _width(si)),
@@ -561,7 +564,8 @@ class FakeFurShellBSDF:
             pdf = shell._hair_pdf(si, p, wo, uniform)
             hair &= pdf > 0.0
             value = shell._hair_value(ctx, si, p, wo, enabled, hair)
-            weight = value / dr.select(hair, pdf, 1.0) * (alpha / dr.select(hair, a, 1.0))
+            weight = mi.UnpolarizedSpectrum(  # the spectrum's own type, as in _eval
+                value / dr.select(hair, pdf, 1.0) * (alpha / dr.select(hair, a, 1.0)))
             return tuple(HairSample(a, null_weight, hair, wo, glossy, pdf, weight))
 
         return HairSample(*self._outline(si, chord, outline, tuple(none)))
