@@ -294,13 +294,21 @@ def cmd_fit(args):
 
 
 def cmd_comb(args):
+    import mitsuba as mi
     from .comb import CombError, comb_mesh_file
+    if mi.variant() is None:
+        mi.set_variant('scalar_rgb')  # the comb only reads the mesh
+    log_to_stderr()
     try:
         info = comb_mesh_file(args.mesh, args.output, comb=args.comb, origin=args.origin,
                               down=args.down, lift=args.lift, smooth=args.smooth,
                               up=args.up)
     except CombError as e:
         raise CLIError(str(e))
+    if info['dropped']:
+        print(f'fakefur: warning: {info["dropped"]} of the {info["faces"]} triangles of '
+              f'"{args.mesh}" are degenerate or repeated: the smoothing passes over them, '
+              'and the output keeps them', file=sys.stderr)
     print(f'fakefur: {info["vertices"]} vertices, {info["faces"]} triangles, comb '
           f'{info["intent"]}, lift {args.lift:g} deg -> {args.output} (vertex_hair)',
           file=sys.stderr)

@@ -29,6 +29,7 @@ command is a parser over the latter.
 
 import math
 import os
+import re
 
 import numpy as np
 
@@ -75,6 +76,24 @@ def intent_directions(vertices, comb=None, origin=None, down=DEFAULT_DOWN,
             raise CombError(f'the comb direction must be a non-zero vector, got {tuple(c)}')
         d = np.broadcast_to(_unit(c), vertices.shape)
     return d - down * up
+
+
+def usable_faces(vertices, faces):
+    """(faces, dropped): the triangles the smoothing can use, and how many of them it
+    cannot: those of no area (collinear or repeated corners: area at most 1e-6 of the
+    squared mean edge length, float32's round-off of a collinear triangle as a file
+    holds it) and repeats of a triangle already listed (the same three
+    corners in any order, which would make an edge the solver refuses)."""
+    v, f = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    e = v[f[:, [1, 2, 0]]] - v[f]
+    scale = float(np.mean(np.linalg.norm(e, axis=2))) if len(f) else 0.0
+    area = 0.5 * np.linalg.norm(np.cross(e[:, 0], -e[:, 2]), axis=1)
+    ok = area > 1e-6 * scale * scale
+    _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+    unique = np.zeros(len(f), bool)
+    unique[first] = True
+    keep = ok & unique
+    return f[keep], int(len(f) - keep.sum())
 
 
 def weld(vertices, faces):
@@ -146,13 +165,26 @@ def comb_field(vertices, faces, comb=None, origin=None, down=DEFAULT_DOWN,
         raise CombError(f'"down" must be >= 0, got {down:g}')
     if not (math.isfinite(smooth) and smooth > 0):
         raise CombError(f'"smooth" must be > 0, got {smooth:g}')
+    bad = np.nonzero(~np.all(np.isfinite(v), axis=1))[0]
+    if len(bad):
+        raise CombError(f'the mesh has {len(bad)} vertices that are not finite numbers (the '
+                        f'first: vertex {bad[0]}, ' + ', '.join(f'{c:g}' for c in v[bad[0]]) + ')')
+    if f.min() < 0 or f.max() >= len(v):
+        raise CombError(f'the mesh\'s triangles name vertices from {f.min()} to {f.max()}, '
+                        f'and it has {len(v)}')
+    f, dropped = usable_faces(v, f)
+    if len(f) == 0:
+        raise CombError(f'the mesh has no triangle of non-zero area (all {dropped} are '
+                        'degenerate or repeated)')
     uniq, inverse, fw = weld(v, f)
     fs, source = split_fans(fw, len(uniq))
     pos = uniq[source]
     try:
         solver = pp3d.MeshVectorHeatSolver(pos, fs, t_coef=smooth * smooth)
     except Exception as e:
-        raise CombError(f'the vector heat solver rejected the mesh: {e}') from None
+        # geometry-central's words, without its assertion's source file and line
+        why = re.sub(r'^.*?GC_SAFETY_ASSERT FAILURE from \S+ - ', '', str(e))
+        raise CombError(f'the vector heat solver rejected the mesh: {why}') from None
     bx, by, bn = (np.asarray(a, np.float64) for a in solver.get_tangent_frames())
     d = intent_directions(pos, comb, origin, down, up)
     tangent = np.stack([np.sum(d * bx, axis=1), np.sum(d * by, axis=1)], axis=1)
@@ -190,6 +222,8 @@ def read_mesh(path):
     import mitsuba as mi
     if not os.path.isfile(path):
         raise CombError(f'mesh "{path}" does not exist')
+    if os.path.getsize(path) == 0:
+        raise CombError(f'mesh "{path}" is empty')
     ext = os.path.splitext(path)[1].lower()
     kinds = {'.obj': 'obj', '.ply': 'ply', '.serialized': 'serialized'}
     if ext not in kinds:
@@ -238,7 +272,10 @@ def comb_mesh_file(path, out, comb=None, origin=None, down=DEFAULT_DOWN, lift=DE
     if os.path.splitext(out)[1].lower() != '.ply':
         raise CombError(f'output "{out}" must end in .ply')
     v, f, uv = read_mesh(path)
-    hair, normals = comb_field(v, f, comb, origin, down, up, lift, smooth)
+    try:
+        hair, normals = comb_field(v, f, comb, origin, down, up, lift, smooth)
+    except CombError as e:
+        raise CombError(f'mesh "{path}": {e}') from None
     try:
         with atomic_outputs([out]) as (tmp,):
             write_ply(tmp, v, normals, hair, f, uv,
@@ -250,4 +287,5 @@ def comb_mesh_file(path, out, comb=None, origin=None, down=DEFAULT_DOWN, lift=DE
     else:
         c = comb if comb is not None else default_comb(v, up)
         intent = 'along ' + ','.join(f'{x + 0.0:g}' for x in c)
-    return {'vertices': len(v), 'faces': len(f), 'intent': intent + f', down {down:g}'}
+    return {'vertices': len(v), 'faces': len(f), 'intent': intent + f', down {down:g}',
+            'dropped': usable_faces(v, f)[1]}

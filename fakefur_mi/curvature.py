@@ -38,6 +38,27 @@ def mesh_arrays(mi, shape):
     return v, f, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
 
 
+def mesh_problem(shape):
+    """Why a furred mesh cannot show its coat, or None: vertices that are not finite
+    numbers (NaN, infinite), or no area at all (every face degenerate). Mitsuba loads
+    both and renders nothing where the coat should be, without a word."""
+    if not shape.is_mesh():
+        return None
+    v = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
+    bad = np.nonzero(~np.all(np.isfinite(v), axis=1))[0]
+    if len(bad):
+        return (f'{len(bad)} of its {len(v)} vertices are not finite numbers (the first: '
+                f'vertex {bad[0]})')
+    f = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return 'it has no triangles'
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+                                axis=1)
+    if not np.any(area > 0.0):
+        return f'it has no area: all its {len(f)} triangles are degenerate'
+    return None
+
+
 NO_FACE = 0xFFFFFFFF
 
 

@@ -25,7 +25,7 @@ import re
 import numpy as np
 
 from .bsdfs.fakefur import is_coat, mesh_attributes
-from .curvature import mesh_arrays, with_curvature
+from .curvature import mesh_arrays, mesh_problem, with_curvature
 from .model.core import LAYER_TZ_MIN
 from .model.curved import hair_curvature
 from .model.layer import layer_top
@@ -255,6 +255,8 @@ def volumetric(mi, integrator):
     """``integrator`` if it passes null transmission along shadow rays; ``path`` and
     ``prb`` as ``volpath`` and ``prbvolpath`` with every property they take (their
     max_depth, rr_depth and hide_emitters, the same in both) and the same id."""
+    if integrator is None:  # a scene without one renders with Mitsuba's default, path
+        integrator = mi.load_dict({'type': 'path'})
     name = integrator.class_name() if hasattr(integrator, 'class_name') else ''
     text = str(integrator)
     name = name or text.split('[')[0].strip()
@@ -276,15 +278,41 @@ def volumetric(mi, integrator):
     return mi.load_dict(d)
 
 
+def warn_about_speckle(mi, scene):
+    """Warn once per coat whose default ``local`` tangent is on a mesh without UVs:
+    there dp/du, which the local frame's x follows, jumps from triangle to triangle,
+    and the coat speckles (README, "Fur on your own mesh")."""
+    said = set()
+    for shape in scene.shapes():
+        coat = shape.bsdf()
+        if (not is_coat(coat) or coat.tangent_space != 'local' or not shape.is_mesh()
+                or shape.has_vertex_texcoords() or id(coat) in said):
+            continue
+        said.add(id(coat))
+        mi.Log(mi.LogLevel.Warn,
+               f'fakefur: {shape_name(shape)} has no UVs, so its coat\'s tangent in the '
+               '"local" frame follows dp/du, which jumps from triangle to triangle: the '
+               'coat speckles. Comb the hair instead: tangent_space "comb" with a comb '
+               'direction, or a field from "fakefur comb MESH -o OUT.ply" read with '
+               'tangent_space "world"')
+
+
 def with_layer(scene):
     """``scene`` with a fur layer over each shape whose fakefur coat has ``shell``
     (the same objects in a new scene); ``scene`` itself where none has. Coats with
-    ``curved`` get their skin's curvature first (fakefur_mi.curvature)."""
+    ``curved`` get their skin's curvature first (fakefur_mi.curvature); coats whose
+    local tangent would speckle are warned about (warn_about_speckle)."""
     import mitsuba as mi
+    warn_about_speckle(mi, scene)
     with_curvature(scene)
     pairs = coated(scene)
     if not pairs:
         return scene
+    for shape, _ in pairs:
+        problem = mesh_problem(shape)
+        if problem:  # before any shell is grown over it
+            raise FakeFurError(f'fakefur: the furred {shape_name(shape)} cannot show its '
+                               f'coat: {problem}')
     integrator = volumetric(mi, scene.integrator())
     # under its own id: Mitsuba renames a loaded object to its key
     d = {'type': 'scene', integrator.id() or 'integrator': integrator}

@@ -181,10 +181,19 @@ def load_scene(path, defines=None):
 
 def check_scene(scene):
     """Raise SceneError for what a loaded scene can only tell once shapes have their
-    BSDFs: a fakefur tangent that reads a mesh attribute the mesh does not have."""
-    from .params import FakeFurError
+    BSDFs: a fakefur tangent that reads a mesh attribute the mesh does not have, and a
+    furred mesh that cannot show its coat (curvature.mesh_problem)."""
+    from .bsdfs.fakefur import is_coat
+    from .curvature import mesh_problem
+    from .params import FakeFurError, shape_name
     for shape in scene.shapes():
         bsdf = shape.bsdf()
+        if not is_coat(bsdf):
+            continue
+        problem = mesh_problem(shape)
+        if problem:
+            raise SceneError(f'the furred {shape_name(shape)} cannot show its coat: '
+                             f'{problem}')
         check = getattr(bsdf, 'check_shape', None)
         if check is None:
             continue
