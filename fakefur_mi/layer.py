@@ -316,21 +316,27 @@ def with_layer(scene):
     integrator = volumetric(mi, scene.integrator())
     # under its own id: Mitsuba renames a loaded object to its key
     d = {'type': 'scene', integrator.id() or 'integrator': integrator}
+    # each object under its own id where it has one: Mitsuba renames a loaded object to
+    # its key, and the ids are what the view's controls and the user's code find
+    ids = set(d)
+
+    def key(obj, fallback):
+        k = obj.id() if obj.id() and obj.id() not in ids else fallback
+        ids.add(k)
+        return k
+
     for i, sensor in enumerate(scene.sensors()):
-        d[f'sensor_{i}'] = sensor
+        d[key(sensor, f'sensor_{i}')] = sensor
     for i, emitter in enumerate(scene.emitters()):
         if not (emitter.flags() & int(mi.EmitterFlags.Surface)):
-            d[f'emitter_{i}'] = emitter  # area lights come with their shapes
-    ids = set()
+            d[key(emitter, f'emitter_{i}')] = emitter  # area lights come with their shapes
     for i, shape in enumerate(scene.shapes()):
-        key = shape.id() if shape.id() and shape.id() not in ids else f'shape_{i}'
-        ids.add(key)
-        d[key] = shape
+        d[key(shape, f'shape_{i}')] = shape
     for shape, coat in pairs:
-        key = (shape.id() or 'shape') + '_shell'
-        while key in d:
-            key += '_'
-        d[key] = shell_shape(mi, shape, coat)
+        name = (shape.id() or 'shape') + '_shell'
+        while name in d:
+            name += '_'
+        d[name] = shell_shape(mi, shape, coat)
     return mi.load_dict(d)
 
 

@@ -22,6 +22,7 @@ All problems are :class:`ViewError` with one line naming the control, its range
 and the value.
 """
 
+import copy
 import difflib
 import gc
 import math
@@ -170,7 +171,8 @@ class View:
     def look_tree(self, out_dir=None):
         """A copy of the scene's tree with every changed value in place; relative file
         names made valid from ``out_dir`` (absolute where it is None)."""
-        root = ET.fromstring(ET.tostring(self.tree))
+        root = copy.deepcopy(self.tree)  # its comments too (a text round trip drops them)
+        self._write_defines(root)
         for cid, value in self.values.items():
             self.controls[cid].write(root, value)
         sensor = self._sensor_element(root)
@@ -189,6 +191,17 @@ class View:
                                                         value=str(self.spp_target)))
         xmlscene.rebase_paths(root, self.base, out_dir)
         return root
+
+    def _write_defines(self, root):
+        """The -D values the view was started with, as the scene's own <default>s (a
+        new one where the scene has none), so that the saved scene renders as the view
+        does without them."""
+        for name, value in self.defines.items():
+            el = next((e for e in root if e.tag == 'default' and e.get('name') == name), None)
+            if el is None:
+                el = ET.Element('default', name=name)
+                xmlscene.insert_first(root, el)
+            el.set('value', str(value))
 
     def _sensor_element(self, root):
         el = xmlscene.by_id(root, self.sensor_id) if hasattr(self, 'sensor_id') else None

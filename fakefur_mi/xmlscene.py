@@ -53,6 +53,12 @@ def replace(parent, old, new):
     _indent_inside_at(new, ws)
 
 
+def insert_first(parent, el):
+    """Insert ``el`` as the first child of ``parent``, indented as the first one was."""
+    el.tail = parent.text if parent.text and not parent.text.strip() else '\n'
+    parent.insert(0, el)
+
+
 def append(parent, el):
     """Add ``el`` as the last child of ``parent``, indented as its other children."""
     kids = list(parent)

@@ -400,3 +400,63 @@ def test_a_coat_with_the_fur_layer_views_with_it(variant_llvm_ad_rgb, tmp_path):
             v.render_frame()
         means.append(v.image()[ring].mean())
     assert means[1] > means[0] + 0.02
+
+
+SAVE_XML = '''<?xml version="1.0" encoding="utf-8"?>
+<!-- a scene of its own -->
+<scene version="3.0.0">
+    <default name="shell" value="false"/>
+    <!-- a comment at the top -->
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="perspective">
+        <transform name="to_world"><lookat origin="0, -4, 0" target="0, 0, 0" up="0, 0, 1"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="4"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/></film>
+    </sensor>
+    <shape type="sphere" id="ball">
+        <bsdf type="fakefur">
+            <!-- a comment inside the coat -->
+            <float name="density" value="$density"/>
+            <float name="length" value="0.08"/>
+            <float name="radius_base" value="1e-4"/>
+            <float name="radius_tip" value="5e-5"/>
+            <boolean name="shell" value="$shell"/>
+        </bsdf>
+    </shape>
+    <emitter type="directional" id="sun">
+        <vector name="direction" value="1, 1, -1"/>
+        <rgb name="irradiance" value="2, 2, 2"/>
+    </emitter>
+</scene>
+'''
+
+
+@pytest.mark.parametrize('shell', ['false', 'true'])
+def test_save_writes_what_is_on_screen(variant_llvm_ad_rgb, tmp_path, shell):
+    """Save keeps every comment (at the top and inside an object), writes the -D values
+    the view was started with as the scene's <default>s (a new one where the scene had
+    none), and keeps the lights with their ids and controls, with the fur layer too
+    (there the lights had lost their ids, and a changed light failed the Save): the
+    saved scene, loaded with no -D, has the view's values."""
+    from fakefur_mi.viewer import View
+    path = tmp_path / 'mine.xml'
+    path.write_text(SAVE_XML)
+    v = View(str(path), {'shell': shell, 'density': '30000'}, res=(16, 16), spp=4)
+    assert {'sun.strength', 'sun.azimuth', 'sun.elevation'} <= set(v.controls)
+    v.set({'sun.strength': 3.0, 'ball.bsdf.ks': 0.25})
+    v.render_frame()
+    saved = v.save(str(tmp_path / 'out'))[2]
+    text = open(saved).read()
+    for comment in ('<!-- a scene of its own -->', '<!-- a comment at the top -->',
+                    '<!-- a comment inside the coat -->'):
+        assert comment in text, text
+    root = ET.parse(saved).getroot()
+    defaults = {e.get('name'): e.get('value') for e in root if e.tag == 'default'}
+    assert defaults == {'shell': shell, 'density': '30000'}
+    sun = next(e for e in root if e.get('id') == 'sun')
+    assert sun.find("rgb[@name='irradiance']").get('value') == '3, 3, 3'
+    again = View(saved, res=(16, 16), spp=4)
+    assert sorted(s.id() for s in again.scene.shapes()) == (
+        ['ball', 'ball_shell'] if shell == 'true' else ['ball'])
+    for cid in ('sun.strength', 'ball.bsdf.ks', 'ball.bsdf.density'):
+        assert again.controls[cid].value == pytest.approx(v.controls[cid].value), cid
