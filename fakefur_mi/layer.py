@@ -34,6 +34,7 @@ from .params import FakeFurError, shape_name
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
               'PRBVolpathIntegrator'}
 SWAP = {'PathIntegrator': 'volpath', 'PRBIntegrator': 'prbvolpath'}
+SWAP_TYPES = {'path': 'volpath', 'prb': 'prbvolpath'}  # the same, by plugin name
 HEIGHT_SPREAD = 1e-3   # relative spread of h that one sphere or cylinder may carry
 ANALYTIC_SAMPLES = 1024
 SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells

@@ -144,7 +144,7 @@ class View:
                 raise SceneError(str(e)) from None
             self.head = xmlscene.head_of(path, self.tree.tag)
             self.defines = dict(defines or {})
-        self._name_objects()
+        xmlscene.name_objects(self.tree)
         self.values = {}            # control id -> value the user set
         self.camera_to_world = None  # set once the camera moves
         self.res = tuple(res)
@@ -154,25 +154,11 @@ class View:
 
     # -- the scene as a tree ---------------------------------------------------
 
-    def _name_objects(self):
-        """An id on every top-level object, so that traverse keys name elements."""
-        taken = {e.get('id') for e in self.tree.iter() if e.get('id')}
-        counts = {}
-        for el in self.tree:
-            if el.tag in xmlscene.OBJECT_TAGS and not el.get('id'):
-                while True:
-                    counts[el.tag] = counts.get(el.tag, -1) + 1
-                    ident = f'{el.tag}{counts[el.tag]}'
-                    if ident not in taken:
-                        break
-                el.set('id', ident)
-                taken.add(ident)
-
     def look_tree(self, out_dir=None):
         """A copy of the scene's tree with every changed value in place; relative file
         names made valid from ``out_dir`` (absolute where it is None)."""
         root = copy.deepcopy(self.tree)  # its comments too (a text round trip drops them)
-        self._write_defines(root)
+        xmlscene.write_defines(root, self.defines)
         for cid, value in self.values.items():
             self.controls[cid].write(root, value)
         sensor = self._sensor_element(root)
@@ -191,17 +177,6 @@ class View:
                                                         value=str(self.spp_target)))
         xmlscene.rebase_paths(root, self.base, out_dir)
         return root
-
-    def _write_defines(self, root):
-        """The -D values the view was started with, as the scene's own <default>s (a
-        new one where the scene has none), so that the saved scene renders as the view
-        does without them."""
-        for name, value in self.defines.items():
-            el = next((e for e in root if e.tag == 'default' and e.get('name') == name), None)
-            if el is None:
-                el = ET.Element('default', name=name)
-                xmlscene.insert_first(root, el)
-            el.set('value', str(value))
 
     def _sensor_element(self, root):
         el = xmlscene.by_id(root, self.sensor_id) if hasattr(self, 'sensor_id') else None

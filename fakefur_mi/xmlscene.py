@@ -53,6 +53,33 @@ def replace(parent, old, new):
     _indent_inside_at(new, ws)
 
 
+def name_objects(root):
+    """An id on every top-level object of a scene's tree that has none (``shape0``, ...),
+    so that the loaded objects' ids (and traverse's keys) name the tree's elements."""
+    taken = {e.get('id') for e in root.iter() if e.get('id')}
+    counts = {}
+    for el in root:
+        if el.tag in OBJECT_TAGS and not el.get('id'):
+            while True:
+                counts[el.tag] = counts.get(el.tag, -1) + 1
+                ident = f'{el.tag}{counts[el.tag]}'
+                if ident not in taken:
+                    break
+            el.set('id', ident)
+            taken.add(ident)
+
+
+def write_defines(root, defines):
+    """``defines`` (name -> value, as -D gives them) as the scene's own <default>s, a new
+    one where the scene has none, so that the scene renders the same without them."""
+    for name, value in defines.items():
+        el = next((e for e in root if e.tag == 'default' and e.get('name') == name), None)
+        if el is None:
+            el = ET.Element('default', name=name)
+            insert_first(root, el)
+        el.set('value', str(value))
+
+
 def insert_first(parent, el):
     """Insert ``el`` as the first child of ``parent``, indented as the first one was."""
     el.tail = parent.text if parent.text and not parent.text.strip() else '\n'

@@ -1,0 +1,206 @@
+"""The fur layer written out, for Mitsuba's own loaders: ``fakefur layer SCENE -o OUT.xml``.
+
+Mitsuba's ``mi.load_file`` cannot add a shape, so it cannot grow the fur layer that a
+coat with ``shell`` asks for (the package's loaders do: fakefur_mi.layer). This writes
+the scene as the package's loaders make it, in files that ``mi.load_file`` loads as
+they are (after ``import fakefur_mi``, which registers the plugins):
+
+- each furred mesh with a layer as a PLY in world space, with its attributes and the
+  curvature that the loaders measured (``vertex_curvature``, ...), and its shell as a
+  PLY beside it (its height per vertex, the spread S, the skin's attributes);
+- the XML scene: the user's own (comments and layout kept, -D values as <default>s,
+  file names made valid from the output's folder), with each such coat's ``shell`` and
+  ``curved`` replaced by what they made (the curvature as mesh attributes or vectors),
+  a ``fakefur_shell`` shape over each skin, and ``path`` / ``prb`` as ``volpath`` /
+  ``prbvolpath`` (the layer's shadow rays need null transmission).
+
+All files are written whole or not at all (fakefur_mi.images.atomic_outputs).
+"""
+
+import copy
+import os
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from . import xmlscene
+from .bsdfs.fakefur import is_coat
+from .curvature import DIAGONAL, DIVERGENCE, SHEAR, constant_curvature
+from .layer import SPREAD, SWAP_TYPES, coated, with_layer
+from .params import FakeFurError, shape_name
+from .scene import SceneError, mitsuba_message, run_scene_script
+
+
+def scene_tree(path, defines):
+    """(tree, head, base folder) of an XML scene or a Python scene script."""
+    if path.endswith('.py'):
+        tree = xmlscene.dict_to_tree(run_scene_script(path, defines))
+        head = ('<?xml version="1.0" encoding="utf-8"?>\n<!-- written by fakefur layer from '
+                f'the scene script {os.path.basename(path)} -->\n')
+        return tree, head, os.path.dirname(os.path.abspath(path)), {}
+    tree = xmlscene.parse(path).getroot()
+    return tree, xmlscene.head_of(path, tree.tag), os.path.dirname(os.path.abspath(path)), \
+        dict(defines)
+
+
+def _element(tag, **attrs):
+    return ET.Element(tag, **{k: str(v) for k, v in attrs.items()})
+
+
+def _attribute_texture(name, attribute):
+    tex = _element('texture', type='mesh_attribute', name=name)
+    tex.append(_element('string', name='name', value=attribute))
+    return tex
+
+
+def _ply_shape(ident, filename, name=None):
+    el = _element('shape', type='ply', **({'id': ident} if ident else {}),
+                  **({'name': name} if name else {}))
+    el.append(_element('string', name='filename', value=filename))
+    return el
+
+
+def _skin_as_ply(skin_el, filename):
+    """The skin's element made a world-space PLY: its objects (BSDF, emitter, media)
+    and face_normals kept, the loader's other properties (the transform) dropped."""
+    keep = [k for k in skin_el if not isinstance(k.tag, str) or k.tag in xmlscene.OBJECT_TAGS
+            or k.tag == 'ref' or (k.get('name') == 'face_normals')]
+    for k in list(skin_el):
+        skin_el.remove(k)
+    skin_el.set('type', 'ply')
+    skin_el.text = None
+    for k in [_element('string', name='filename', value=filename)] + keep:
+        k.tail = None
+        skin_el.append(k)
+    ET.indent(skin_el, space='    ', level=1)
+
+
+def _coat_as_written(mi, root, coat_el, shape, coat):
+    """The coat's element without ``shell`` and ``curved``: the curvature that the
+    loaders gave it written as mesh attributes (a mesh) or vectors (a sphere or a
+    cylinder)."""
+    for name in ('shell', 'curved'):
+        xmlscene.remove_property(coat_el, name)
+    if not coat.wants_curvature:
+        return
+    if shape.is_mesh():
+        xmlscene.append(coat_el, _attribute_texture('curvature', DIAGONAL))
+        xmlscene.append(coat_el, _attribute_texture('curvature_shear', SHEAR))
+        if coat.has_divergence and not coat.divergence_given:
+            xmlscene.append(coat_el, _attribute_texture('hair_divergence', DIVERGENCE))
+    else:
+        diag, shear = constant_curvature(mi, shape)
+        for name, values in (('curvature', diag), ('curvature_shear', shear)):
+            xmlscene.append(coat_el, _element('vector', name=name,
+                                              value=xmlscene.numbers(values)))
+
+
+def _shell_element(mi, skin, skin_id, shell, coat_id, filename):
+    """The fakefur_shell shape over ``skin``: a PLY (``filename``) over a mesh, the
+    grown sphere or cylinder over one, with the layer's own copy inside its BSDF."""
+    bsdf = _element('bsdf', type='fakefur_shell')
+    bsdf.append(_element('ref', name='coat', id=coat_id))
+    bsdf.append(_element('ref', name='skin', id=skin_id))
+    if skin.is_mesh():
+        el = _ply_shape(shell.id(), filename)
+        bsdf.append(_ply_shape(None, filename, name='layer'))
+        bsdf.append(_attribute_texture('spread', SPREAD))
+    else:
+        kind = shell.class_name().lower()
+        matrix = np.array(mi.traverse(shell)['to_world'].matrix, np.float64).reshape(4, 4)
+        el = _element('shape', type=kind, id=shell.id())
+        el.append(xmlscene.matrix_element('to_world', matrix))
+        layer = _element('shape', type=kind, name='layer')
+        layer.append(xmlscene.matrix_element('to_world', matrix))
+        bsdf.append(layer)
+        # S as the loader gave it: k^2 over a sphere, k over a cylinder, k = (R + h) / R
+        skin_m = np.array(mi.traverse(skin)['to_world'].matrix, np.float64).reshape(4, 4)
+        k = float(np.linalg.norm(matrix[:3, 0]) / np.linalg.norm(skin_m[:3, 0]))
+        spread = k * k if kind == 'sphere' else k
+        bsdf.append(_element('float', name='spread', value=xmlscene.number(spread)))
+    el.append(bsdf)
+    return el
+
+
+def _integrator(root):
+    """``path`` and ``prb`` as ``volpath`` and ``prbvolpath`` (their properties are the
+    same); a scene without an integrator gets ``volpath`` (Mitsuba's default is path)."""
+    el = next((e for e in root if e.tag == 'integrator'), None)
+    if el is None:
+        xmlscene.insert_first(root, _element('integrator', type='volpath'))
+    elif el.get('type') in SWAP_TYPES:
+        el.set('type', SWAP_TYPES[el.get('type')])
+
+
+def write_layer_scene(path, out, defines=None):
+    """Write ``path`` (XML or a Python scene script) with its fur layers grown as files
+    that ``mi.load_file`` loads: ``out`` (an .xml) and PLYs beside it. Returns the paths
+    written. Raises SceneError (one line) where it cannot."""
+    import mitsuba as mi
+    from .images import ImageError, atomic_outputs
+    if not os.path.isfile(path):
+        raise SceneError(f'scene file "{path}" does not exist')
+    if os.path.splitext(out)[1].lower() != '.xml':
+        raise SceneError(f'output "{out}" must end in .xml')
+    out_dir = os.path.dirname(os.path.abspath(out))
+    try:
+        root, head, base, defines = scene_tree(path, defines or {})
+    except xmlscene.XMLSceneError as e:
+        raise SceneError(str(e)) from None
+    xmlscene.name_objects(root)
+    for shape_el in (e for e in root if e.tag == 'shape'):  # every coat under an id
+        coat_el = xmlscene.child_object(root, shape_el, 'bsdf')
+        if coat_el is not None and coat_el.get('type') == 'fakefur' and not coat_el.get('id'):
+            coat_el.set('id', f'{shape_el.get("id")}_coat')
+    loading = copy.deepcopy(root)  # file names made absolute: a string has no folder
+    xmlscene.rebase_paths(loading, base, None)
+    try:
+        scene = mi.load_string(xmlscene.to_text(loading, head), **defines)
+        pairs = coated(scene)
+        if not pairs:
+            raise SceneError(f'"{path}" has no coat with "shell": there is no fur layer to '
+                             'write')
+        scene = with_layer(scene)
+    except SceneError:
+        raise
+    except FakeFurError as e:
+        raise SceneError(f'"{path}": {str(e).removeprefix("fakefur: ")}') from None
+    except Exception as e:
+        raise SceneError(f'cannot load "{path}": {mitsuba_message(e)}') from None
+    xmlscene.rebase_paths(root, base, out_dir)
+    xmlscene.write_defines(root, defines)
+    stem = os.path.splitext(os.path.basename(out))[0]
+    shells = {s.id(): s for s in scene.shapes() if s.id().endswith('_shell')}
+    writes = []  # (path, mesh) of every PLY
+    written = set()  # the coats written (one may be on several shapes)
+    for skin, coat in pairs:
+        skin_el = xmlscene.by_id(root, skin.id())
+        coat_el = xmlscene.child_object(root, skin_el, 'bsdf')
+        if skin_el is None or coat_el is None or not is_coat(coat):
+            raise SceneError(f'"{path}": cannot find {shape_name(skin)} and its coat in the '
+                             'scene\'s XML')
+        shell = shells[skin.id() + '_shell']
+        shell_file = f'{stem}_{skin.id()}_shell.ply'
+        if skin.is_mesh():
+            skin_file = f'{stem}_{skin.id()}.ply'
+            _skin_as_ply(skin_el, skin_file)
+            writes += [(os.path.join(out_dir, skin_file), skin),
+                       (os.path.join(out_dir, shell_file), shell)]
+        if id(coat_el) not in written:
+            written.add(id(coat_el))
+            _coat_as_written(mi, root, coat_el, skin, coat)
+        new = _shell_element(mi, skin, skin.id(), shell, coat_el.get('id'), shell_file)
+        new.tail = skin_el.tail
+        root.insert(list(root).index(skin_el) + 1, new)
+        ET.indent(new, space='    ', level=1)
+    _integrator(root)
+    paths = [os.path.abspath(out)] + [p for p, _ in writes]
+    try:
+        with atomic_outputs(paths) as tmps:
+            with open(tmps[0], 'w', encoding='utf-8') as fh:
+                fh.write(xmlscene.to_text(root, head))
+            for tmp, (_, mesh) in zip(tmps[1:], writes):
+                mesh.write_ply(tmp)
+    except ImageError as e:
+        raise SceneError(str(e)) from None
+    return paths
