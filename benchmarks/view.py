@@ -1,7 +1,8 @@
 """How live ``fakefur view`` is, measured in a real page (headless Chromium).
 
 The Figure 4 scene at 320x160 (or ``--scene``: the close-up, whose coat has the fur
-layer), ``llvm_ad_rgb``. The viewer runs as the command a
+layer, or benchmarks/scenes/cow.xml and cow_layer.xml, a third-party mesh; ``--res``
+another film), ``llvm_ad_rgb``. The viewer runs as the command a
 user starts; Playwright drives Debian's Chromium as a user would (mouse on the
 slider, drag on the picture). Measured:
 
@@ -14,12 +15,12 @@ slider, drag on the picture). Measured:
 - orbit: frames on screen per second during a steady drag.
 
 Each is printed beside its target and as a ratio to the bare render of one
-320x160 1-spp frame in this process (the floor the viewer adds to), rendered as the
+1-spp frame of that film in this process (the floor the viewer adds to), rendered as the
 viewer renders it (a frozen function: ``fakefur_mi.viewer.frame_function``); the
 same frame traced by ``mi.render`` each time, as the viewer did before it froze its
 render, is printed beside it.
 
-    .venv/bin/python benchmarks/view.py [--scene scenes/dachshund_closeup.xml]
+    .venv/bin/python benchmarks/view.py [--scene scenes/dachshund_closeup.xml] [--res 320x240]
         [--changes N] [--drag-seconds S]
 """
 
@@ -40,7 +41,7 @@ RES = (320, 160)
 
 
 def bare_frame_ms(mi, path, frozen, n=30):
-    """The median time of a 320x160 1-spp frame of ``path`` with its numpy copy:
+    """The median time of a 1-spp frame (RES) of ``path`` with its numpy copy:
     ``frozen``, as the viewer renders it, else traced by mi.render each time."""
     import drjit as dr
     import fakefur_mi
@@ -98,7 +99,10 @@ def main():
     ap.add_argument('--scene', default=SCENE, help='the scene (default: Figure 4)')
     ap.add_argument('--changes', type=int, default=30)
     ap.add_argument('--drag-seconds', type=float, default=4.0)
+    ap.add_argument('--res', default='320x160', help='the film, WxH (default 320x160)')
     args = ap.parse_args()
+    global RES
+    RES = tuple(int(x) for x in args.res.lower().split('x'))
     if not os.path.isfile(args.scene):
         ap.error(f'--scene: no file "{args.scene}"')
     from playwright.sync_api import sync_playwright
@@ -121,8 +125,9 @@ def main():
             page.goto(url)
             page.wait_for_function('() => window.fakefur && window.fakefur.stats.frames > 10',
                                    timeout=60000)
-            # slider: click along the density slider, alternating ends of its middle
-            slider = page.locator('[data-control="dog.bsdf.density"]').bounding_box()
+            # slider: click along the (first) coat's density slider, alternating ends of its
+            # middle
+            slider = page.locator('[data-control$=".bsdf.density"]').first.bounding_box()
             latencies = []
             for k in range(args.changes):
                 x = slider['x'] + slider['width'] * (0.35 if k % 2 else 0.65)

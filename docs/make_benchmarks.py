@@ -64,8 +64,13 @@ BENCHMARKS = {
                   ('strand_scale.md',)),
         Benchmark('view.py', '`fakefur view` in a real page (headless Chromium): first frame, '
                   'slider to frame, orbit frame rate; `--scene` for the close-up with the '
-                  'layer', '0.7 min; the close-up 1.3 min (measured)',
-                  ('view_dachshund_fig4.md', 'view_dachshund_closeup.md')),
+                  'layer and for a third-party mesh (benchmarks/scenes/cow.xml, '
+                  'cow_layer.xml, `--res 320x240`)', '0.7 min; with a layer 1.3 min (measured)',
+                  ('view_dachshund_fig4.md', 'view_dachshund_closeup.md', 'view_cow.md',
+                   'view_cow_layer.md')),
+        Benchmark('layer_meshes.py', 'The fur layer\'s cost per sample against the coat '
+                  'alone on meshes coarse and fine against the hair (the cow, the Dachshund, '
+                  'the Dachshund split 4x and 16x)', '5 min (measured)', ('layer_meshes.md',)),
         Benchmark('fit_to_strands.py', 'Fake fur fitted to strand renders in one view and '
                   'light, checked in others (`--reference fibre`, `hair`: multi-bounce)',
                   'about 15 min a reference (estimated)',
