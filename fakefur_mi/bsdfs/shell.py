@@ -314,8 +314,9 @@ class FakeFurShellBSDF:
             p = this.m_coat.fur_params(si, graze)
             alpha, hairs = this._layer_opacity(si, hit, d, p, graze)
             # where the ray meets its hair, in si's frame, for the hair's lobes
-            p.layer_hairs = [(w, dataclasses.replace(
-                h, n=si.to_local(h.n), t=si.to_local(h.t), t_e=si.to_local(h.t_e))) for w, h in hairs]
+            p.layer_hairs = [(w, dataclasses.replace(h, n=si.to_local(h.n), t=si.to_local(h.t),
+                                                     t_e=si.to_local(h.t_e)))
+                             for w, h in hairs]
             return fn(this, p, alpha)
 
         if isinstance(graze, bool):  # scalar variants: a Python branch
@@ -379,7 +380,7 @@ class FakeFurShellBSDF:
             # the light that single scattering loses (the layer's shadow on the hair,
             # the skin under it), back as multiply scattered light, as the coat's:
             # lost C_ms L.z / pi about the layer's normal
-            c_ms = multiple.multiple_scattering_series(e, p)[0]
+            c_ms, _, _, _ = multiple.multiple_scattering_series(e, p)
             lost = layer.layer_lost(p.tangent, p.layer_hairs, p.hair_count, curvature)
             diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * INV_PI)
         return diffuse, glossy

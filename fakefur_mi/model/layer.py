@@ -236,7 +236,7 @@ def layer_shadow(l, r, kappa_l, hair_count):
         radial = dr.sqrt(along_n * along_n + across * across)
         turn = dr.atan2(across, along_n)
         z_s = z + (2.0 * r0 * s * mu + s * s) / (radial + r0)
-        sigma = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r, top)[0]
+        sigma, _, _ = _hairs_at(l, rotate(n, k, turn), rotate(r.t, k, turn), t_z, z_s, r, top)
         tau += w * sigma
     return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))
 
