@@ -14,7 +14,7 @@ and the live view) call it.
 import numpy as np
 
 from .bsdfs.fakefur import is_coat
-from .params import FakeFurError
+from .params import FakeFurError, shape_name
 
 DIAGONAL = 'vertex_curvature'
 SHEAR = 'vertex_curvature_shear'
@@ -57,6 +57,15 @@ def mesh_problem(shape):
     if not np.any(area > 0.0):
         return f'it has no area: all its {len(f)} triangles are degenerate'
     return None
+
+
+def check_furred_mesh(shape):
+    """Raise FakeFurError (one line) where a furred mesh cannot show its coat
+    (mesh_problem)."""
+    problem = mesh_problem(shape)
+    if problem:
+        raise FakeFurError(f'fakefur: the furred {shape_name(shape)} cannot show its coat: '
+                           f'{problem}')
 
 
 NO_FACE = 0xFFFFFFFF

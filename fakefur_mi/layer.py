@@ -25,7 +25,7 @@ import re
 import numpy as np
 
 from .bsdfs.fakefur import is_coat, mesh_attributes
-from .curvature import mesh_arrays, mesh_problem, with_curvature
+from .curvature import check_furred_mesh, mesh_arrays, with_curvature
 from .model.core import LAYER_TZ_MIN
 from .model.curved import hair_curvature
 from .model.layer import layer_top
@@ -33,8 +33,9 @@ from .params import FakeFurError, shape_name
 
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
               'PRBVolpathIntegrator'}
-SWAP = {'PathIntegrator': 'volpath', 'PRBIntegrator': 'prbvolpath'}
-SWAP_TYPES = {'path': 'volpath', 'prb': 'prbvolpath'}  # the same, by plugin name
+# the integrators the layer's loaders replace, by plugin name, and by class name
+SWAP_TYPES = {'path': 'volpath', 'prb': 'prbvolpath'}
+SWAP = {'PathIntegrator': SWAP_TYPES['path'], 'PRBIntegrator': SWAP_TYPES['prb']}
 HEIGHT_SPREAD = 1e-3   # relative spread of h that one sphere or cylinder may carry
 ANALYTIC_SAMPLES = 1024
 SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells
@@ -310,10 +311,7 @@ def with_layer(scene):
     if not pairs:
         return scene
     for shape, _ in pairs:
-        problem = mesh_problem(shape)
-        if problem:  # before any shell is grown over it
-            raise FakeFurError(f'fakefur: the furred {shape_name(shape)} cannot show its '
-                               f'coat: {problem}')
+        check_furred_mesh(shape)  # before any shell is grown over it
     integrator = volumetric(mi, scene.integrator())
     # under its own id: Mitsuba renames a loaded object to its key
     d = {'type': 'scene', integrator.id() or 'integrator': integrator}

@@ -28,19 +28,7 @@ from .bsdfs.fakefur import is_coat
 from .curvature import DIAGONAL, DIVERGENCE, SHEAR, constant_curvature
 from .layer import SPREAD, SWAP_TYPES, coated, with_layer
 from .params import FakeFurError, shape_name
-from .scene import SceneError, mitsuba_message, run_scene_script
-
-
-def scene_tree(path, defines):
-    """(tree, head, base folder) of an XML scene or a Python scene script."""
-    if path.endswith('.py'):
-        tree = xmlscene.dict_to_tree(run_scene_script(path, defines))
-        head = ('<?xml version="1.0" encoding="utf-8"?>\n<!-- written by fakefur layer from '
-                f'the scene script {os.path.basename(path)} -->\n')
-        return tree, head, os.path.dirname(os.path.abspath(path)), {}
-    tree = xmlscene.parse(path).getroot()
-    return tree, xmlscene.head_of(path, tree.tag), os.path.dirname(os.path.abspath(path)), \
-        dict(defines)
+from .scene import SceneError, mitsuba_message, scene_tree
 
 
 def _element(tag, **attrs):
@@ -143,10 +131,8 @@ def write_layer_scene(path, out, defines=None):
     if os.path.splitext(out)[1].lower() != '.xml':
         raise SceneError(f'output "{out}" must end in .xml')
     out_dir = os.path.dirname(os.path.abspath(out))
-    try:
-        root, head, base, defines = scene_tree(path, defines or {})
-    except xmlscene.XMLSceneError as e:
-        raise SceneError(str(e)) from None
+    root, head, defines = scene_tree(path, defines or {}, 'written by fakefur layer')
+    base = os.path.dirname(os.path.abspath(path))
     xmlscene.name_objects(root)
     for shape_el in (e for e in root if e.tag == 'shape'):  # every coat under an id
         coat_el = xmlscene.child_object(root, shape_el, 'bsdf')

@@ -153,6 +153,28 @@ def run_scene_script(path, defines):
         raise SceneError(f'scene script "{path}": {e}') from None
 
 
+def scene_tree(path, defines, made_by):
+    """(tree, head, defines) of a scene file as an XML tree with its comments: an XML
+    scene as it is, with its own head and ``defines`` to load it with; a Python scene
+    script run with ``defines`` into a tree (nothing left to define), its head saying
+    that ``made_by`` (e.g. "saved by fakefur view") made it from the script. Raises
+    SceneError in one line."""
+    from . import xmlscene
+    if path.endswith('.py'):
+        try:
+            tree = xmlscene.dict_to_tree(run_scene_script(path, defines))
+        except xmlscene.XMLSceneError as e:
+            raise SceneError(f'"{path}": {e}') from None
+        head = (f'<?xml version="1.0" encoding="utf-8"?>\n<!-- {made_by} from the scene '
+                f'script {os.path.basename(path)} -->\n')
+        return tree, head, {}
+    try:
+        tree = xmlscene.parse(path).getroot()
+    except xmlscene.XMLSceneError as e:
+        raise SceneError(str(e)) from None
+    return tree, xmlscene.head_of(path, tree.tag), dict(defines)
+
+
 def load_scene(path, defines=None):
     """Load an XML scene or a Python scene script, with ``defines`` (name -> str)."""
     import mitsuba as mi
@@ -184,21 +206,15 @@ def check_scene(scene):
     BSDFs: a fakefur tangent that reads a mesh attribute the mesh does not have, and a
     furred mesh that cannot show its coat (curvature.mesh_problem)."""
     from .bsdfs.fakefur import is_coat
-    from .curvature import mesh_problem
-    from .params import FakeFurError, shape_name
+    from .curvature import check_furred_mesh
+    from .params import FakeFurError
     for shape in scene.shapes():
         bsdf = shape.bsdf()
         if not is_coat(bsdf):
             continue
-        problem = mesh_problem(shape)
-        if problem:
-            raise SceneError(f'the furred {shape_name(shape)} cannot show its coat: '
-                             f'{problem}')
-        check = getattr(bsdf, 'check_shape', None)
-        if check is None:
-            continue
         try:
-            check(shape)
+            check_furred_mesh(shape)
+            bsdf.check_shape(shape)
         except FakeFurError as e:
             raise SceneError(str(e).removeprefix('fakefur: ')) from None
 

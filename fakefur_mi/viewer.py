@@ -40,7 +40,7 @@ from .params import (COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, TANGENT_SP
                      DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT_SPACE, FakeFurError,
                      check_hair_count, check_range, srgb8_to_linear)
 from .scene import (SceneError, check_film_memory, check_scene, mitsuba_message,
-                    orbit_target, run_scene_script, set_resolution)
+                    orbit_target, scene_tree, set_resolution)
 
 
 class ViewError(ValueError):
@@ -129,21 +129,8 @@ class View:
         self.base = os.path.dirname(os.path.abspath(path))
         if not os.path.isfile(path):
             raise SceneError(f'scene file "{path}" does not exist')
-        if path.endswith('.py'):
-            try:
-                self.tree = xmlscene.dict_to_tree(run_scene_script(path, defines or {}))
-            except xmlscene.XMLSceneError as e:
-                raise SceneError(f'"{path}": {e}') from None
-            self.head = ('<?xml version="1.0" encoding="utf-8"?>\n<!-- saved by fakefur '
-                         f'view from the scene script {os.path.basename(path)} -->\n')
-            self.defines = {}
-        else:
-            try:
-                self.tree = xmlscene.parse(path).getroot()
-            except xmlscene.XMLSceneError as e:
-                raise SceneError(str(e)) from None
-            self.head = xmlscene.head_of(path, self.tree.tag)
-            self.defines = dict(defines or {})
+        self.tree, self.head, self.defines = scene_tree(path, defines or {},
+                                                        'saved by fakefur view')
         xmlscene.name_objects(self.tree)
         self.values = {}            # control id -> value the user set
         self.camera_to_world = None  # set once the camera moves
