@@ -74,6 +74,15 @@ def hairs_per_pixel(mi, case, scene):
     return case['density'] * px * px
 
 
+def multi_bounce(case, depth=32, rr_depth=16):
+    """The case with all bounces: fake fur with its multiple-scattering term (the
+    default), ``path`` to ``depth`` (Russian roulette from ``rr_depth``), and its strands
+    (``grow``) shaded by the fibre-normalised hair, which conserves energy."""
+    case['scene']['integrator'] = {'type': 'path', 'max_depth': depth, 'rr_depth': rr_depth}
+    case['normalization'] = 'fibre'
+    return case
+
+
 def grow(mi, case, workdir, seed=0):
     from fakefur_mi import strands as S
     scene = case['scene']
@@ -90,7 +99,8 @@ def grow(mi, case, workdir, seed=0):
     tang = os.path.join(workdir, f'{case["name"]}_tangents.npy')
     t0 = time.perf_counter()
     S.write(st, curve, tang)
-    return st, S.strand_scene(scene, case['key'], curve, tang), time.perf_counter() - t0
+    return st, S.strand_scene(scene, case['key'], curve, tang, normalization=case.get(
+        'normalization', 'goldman')), time.perf_counter() - t0
 
 
 def primary_hits(mi, sensor, shape):

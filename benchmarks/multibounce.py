@@ -52,6 +52,11 @@ LEGEND = ('columns: strands, single scattering | strands, fibre hair, multi-boun
           'multi-bounce; rows: sphere tan, sphere blonde, Dachshund')
 FIBRE = 'multi-bounce, fibre strands'
 FAKE_SPP = (1, 2, 4, 8, 16, 32, 64, 128)
+SMOOTH = ('curved', 'layer')  # fake fur over curved skin, and with the fur layer
+# equal quality that a smooth model can reach (the strands' own texture is a floor of
+# 0.8-1: speed_vs_error.md): mean CIEDE2000 in the interior, and over the object with
+# the layer's outline
+LEVEL_INTERIOR, LEVEL_OBJECT = 1.2, 1.5
 STRAND_SPP = (1, 2, 4, 8, 16, 32, 64)
 ROUNDS = 3
 
@@ -113,16 +118,29 @@ def child(index, config, method, workdir, quick):
     else:  # the strands' files are not read
         curve = tangents = os.path.join(workdir, 'unused')
     _, fake, strands = configs(case, curve, tangents)[config]
-    scene = mi.load_dict(fake if method == 'fake' else strands)
-    counts = FAKE_SPP if method == 'fake' else STRAND_SPP
+    if method in SMOOTH:
+        scene = smooth_scene(mi, case, method)
+    else:
+        scene = mi.load_dict(fake if method == 'fake' else strands)
+    counts = STRAND_SPP if method == 'strands' else FAKE_SPP
     print(json.dumps({str(n): t for n, t in render_times(mi, scene, counts).items()}))
+
+
+def smooth_scene(mi, case, method):
+    """The case's coat over curved skin ('curved') or with the fur layer too ('layer'),
+    multi-bounce (the fibre configuration's fake fur, with the coat's options)."""
+    import fakefur_mi
+    d = curved_scene(case) if method == 'curved' else layer_scene(case)
+    return fakefur_mi.load_dict(with_depth(d, DEPTH))
 
 
 def series_times(index, quick, rounds):
     """{(config, method): {spp: seconds}} for case ``index``: each scene timed in a fresh
     process (child), alternating, the median over ``rounds`` rounds. The two multi-bounce
-    configurations share fake fur's scene, timed once."""
-    jobs = [(0, 'fake'), (0, 'strands'), (1, 'fake'), (1, 'strands'), (2, 'strands')]
+    configurations share fake fur's scene, timed once; curved skin and the layer are
+    timed in the fibre configuration only."""
+    jobs = [(0, 'fake'), (0, 'strands'), (1, 'fake'), (1, 'strands'), (1, 'curved'),
+            (1, 'layer'), (2, 'strands')]
     workdir = os.path.join(RESULTS, 'multibounce_child')
     os.makedirs(workdir, exist_ok=True)
     try:
@@ -152,11 +170,12 @@ def run(mi, case, index, quick, rounds, ref_spp, workdir):
         conv, _ = timed_render(mi, fake, 256, 7)
         floor, floor_in = errors(conv, ref, mask), errors(conv, ref, inner)
         # error against time, both sides: the times from fresh processes (series_times)
-        series = {}
+        series, images = {}, {}
         for method, scene, spps in (('fake', fake, FAKE_SPP), ('strands', real, STRAND_SPP)):
             series[method] = []
             for spp in spps:
                 img, _ = timed_render(mi, scene, spp, 100 * spp)
+                images[(method, spp)] = img
                 t = times[(config, method)][spp]
                 series[method].append((spp, t, errors(img, ref, mask)['ciede2000'],
                                        errors(img, ref, inner)['ciede2000']))
@@ -176,12 +195,15 @@ def run(mi, case, index, quick, rounds, ref_spp, workdir):
                 at_floor[where] = (near[0], near[1], t_real, extrapolated)
         rows.append(dict(config=label, floor=floor, floor_inner=floor_in, e64=e64,
                          e64_in=e64_in, t64=t64, reach=reach, at_floor=at_floor,
-                         ref_s=ref_s, ref_img=ref, fake_img=conv))
+                         ref_s=ref_s, ref_img=ref, fake_img=conv, images=images,
+                         times={m: times[(config, m)] for m in ('fake', 'strands')}))
         print(f'{case["name"]}: {label}: floor {floor["ciede2000"]:.2f} '
               f'(inner {floor_in["ciede2000"]:.2f}), strands@64 {e64:.2f}', file=sys.stderr)
+    fibre = next(r for r in rows if r['config'] == FIBRE)
+    fibre['times'].update({m: times[(1, m)] for m in SMOOTH})
     return dict(name=case['name'], strands=len(st), bytes=strand_bytes,
                 mask_px=int(mask.sum()), inner_px=int(inner.sum()), rows=rows, rounds=rounds,
-                layer=layer_floors(mi, case, next(r for r in rows if r['config'] == FIBRE)))
+                layer=layer_floors(mi, case, fibre))
 
 
 def layer_floors(mi, case, fibre):
@@ -189,10 +211,8 @@ def layer_floors(mi, case, fibre):
     32, 256 spp) against the fibre strands' reference: CIEDE2000 over the object with
     the layer's outline, its interior and the silhouette band, and the band's mean
     luminance over the strands'."""
-    import fakefur_mi
     ref = fibre['ref_img']
-    layer_dict = with_depth(layer_scene(case), DEPTH)
-    layer = fakefur_mi.load_dict(layer_dict)
+    layer = smooth_scene(mi, case, 'layer')
     shell = next(s for s in layer.shapes() if s.id().endswith('_shell'))
     mask = object_mask(mi, case['scene'], case['key']) | shape_mask(
         mi, case['scene']['sensor'], shell)
@@ -201,8 +221,7 @@ def layer_floors(mi, case, fibre):
     lum = np.array([0.2126, 0.7152, 0.0722])
     out = {}
     for name, scene in (('fake fur', None),
-                        ('curved skin', fakefur_mi.load_dict(with_depth(curved_scene(case),
-                                                                        DEPTH))),
+                        ('curved skin', smooth_scene(mi, case, 'curved')),
                         ('curved + layer', layer)):
         img = fibre['fake_img'] if scene is None else timed_render(mi, scene, 256, 7)[0]
         out[name] = dict(all=errors(img, ref, mask)['ciede2000'],
@@ -211,6 +230,33 @@ def layer_floors(mi, case, fibre):
                          band_lum=float((img[band] @ lum).mean() / (ref[band] @ lum).mean()),
                          img=img)
     out['px'] = (int(mask.sum()), int(inner.sum()), int(band.sum()))
+    out['levels'] = level_times(mi, case, fibre, layer, mask, inner)
+    return out
+
+
+def level_times(mi, case, fibre, layer, mask, inner):
+    """The time each method needs to come within LEVEL_INTERIOR of the fibre strands'
+    reference in the interior, and within LEVEL_OBJECT over the object with the layer's
+    outline: {(method, where): (seconds or None, floor)}, log-log interpolated between
+    the sample counts that bracket the level (time_to_reach), None where the method's
+    converged floor stays above it (fake fur does not converge to the reference) and
+    extrapolated for the strands past 64 spp."""
+    ref = fibre['ref_img']
+    scenes = {'curved': smooth_scene(mi, case, 'curved'), 'layer': layer}
+    out = {}
+    for method in ('fake', 'curved', 'layer', 'strands'):
+        spps = STRAND_SPP if method == 'strands' else FAKE_SPP
+        imgs = [fibre['images'][(method, n)] if method in ('fake', 'strands') else
+                timed_render(mi, scenes[method], n, 100 * n)[0] for n in spps]
+        t = [fibre['times'][method][n] for n in spps]
+        for where, m, level in (('interior', inner, LEVEL_INTERIOR),
+                                ('object', mask, LEVEL_OBJECT)):
+            e = [errors(img, ref, m)['ciede2000'] for img in imgs]
+            if method != 'strands' and min(e) > level:
+                out[(method, where)] = (None, min(e))
+                continue
+            sec, extrapolated = time_to_reach(t, e, level)
+            out[(method, where)] = (sec, min(e), extrapolated)
     return out
 
 
@@ -276,6 +322,31 @@ def report(results, ref_spp, path):
             lines.append(f'| {r["name"]} | {name} | {e["all"]:.2f} | {e["inner"]:.2f} | '
                          f'{e["band"]:.2f} | {e["band_lum"]:.3f} | '
                          f'{px[0]:,}, {px[1]:,}, {px[2]:,} |')
+    names = {'fake': 'fake fur', 'curved': 'curved skin', 'layer': 'curved + layer'}
+    lines += ['', f'Equal quality that a smooth model can reach: the time to come within '
+              f'{LEVEL_INTERIOR} mean CIEDE2000 of the fibre strands\' reference in the '
+              f'interior, and within {LEVEL_OBJECT} over the object with the layer\'s '
+              'outline (log-log interpolated between the sample counts that bracket it; '
+              '"no" where the converged floor, given, stays above it; the strands '
+              'extrapolated past 64 spp where marked); the speed-up is the strands\' time '
+              'over the method\'s. Times as above (fresh processes).', '',
+              '| case | method | interior: time | speed-up | object: time | speed-up |',
+              '|---|---|---:|---:|---:|---:|']
+    for r in results:
+        lv = r['layer']['levels']
+        for method in ('fake', 'curved', 'layer', 'strands'):
+            cells = []
+            for where in ('interior', 'object'):
+                got = lv[(method, where)]
+                if got[0] is None:
+                    cells += [f'no (floor {got[1]:.2f})', '-']
+                    continue
+                real = lv[('strands', where)][0]
+                mark = ' (extrap.)' if len(got) > 2 and got[2] else ''
+                cells += [f'{got[0]:.3f} s{mark}', '1x' if method == 'strands' else
+                          f'**{real / got[0]:.1f}x**']
+            lines.append(f'| {r["name"]} | {names.get(method, method)} | ' +
+                         ' | '.join(cells) + ' |')
     lines += ['', '| case | strands | strand geometry | fake fur | pixels (interior) |',
               '|---|---:|---:|---:|---:|']
     for r in results:

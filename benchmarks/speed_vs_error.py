@@ -2,12 +2,16 @@
 
 For a furred sphere and the Dachshund, explicit strands are grown from the same
 parameters as the fakefur coat (fakefur_mi.strands) and shaded with fakefur's
-reference hair (``fakefur_strand``). A converged strand render is the reference.
+reference hair (``fakefur_strand``, fibre-normalised: it conserves energy). All bounces
+(``path`` to depth 32, Russian roulette from 16; fake fur with its multiple-scattering
+term). A converged strand render is the reference.
 Fake fur and strands are rendered at increasing spp; for each the script records
 wall time, relative MSE, mean CIEDE2000 and mean FLIP over the furred object's
 pixels. Fake fur converges to its own image, so its error stops at a floor; the
 script reports the time fake fur needs to come within 10 % of that floor and the
-time the strands need to reach the floor, by log-log interpolation.
+time the strands need to reach the floor, by log-log interpolation; and, at a level a
+smooth model can reach, the time each method needs to come within 1.2 mean CIEDE2000 of
+the reference away from the silhouette and 1.5 over the object.
 
 Fake fur over curved skin (the coat's ``curved`` option, fakefur_mi.curvature), with
 the fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
@@ -50,8 +54,8 @@ import time
 import numpy as np
 
 from cases import (STRAND_BYTES, curved_scene, dachshund_case, errors, grow, hairs_per_pixel,
-                   hybrid, layer_scene, object_mask, primary_hits, shape_mask,
-                   silhouette_band, single, sphere_case, time_to_reach, timed_render)
+                   hybrid, layer_scene, multi_bounce, object_mask, primary_hits, shape_mask,
+                   silhouette_band, sphere_case, time_to_reach, timed_render)
 from common import RESULTS as OUT, fresh_process_times, render_times, save_report, scratch
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -60,11 +64,16 @@ METHODS = ('fake fur', 'curved skin', 'curved + layer', 'hybrid')
 TIMED = METHODS + ('strands',)
 EQUAL_SPP = 64  # the sample count of the equal-spp time column
 ROUNDS = 3
+# equal quality that a smooth model can reach (strands grown with another seed sit at
+# 0.8-1 against the reference): mean CIEDE2000 in the interior, and over the object with
+# the layer's outline
+LEVEL_INTERIOR, LEVEL_OBJECT = 1.2, 1.5
 
 
 def make_case(mi, name):
-    """The single-scattering case ``name`` ('sphere' or 'dachshund') of the main run."""
-    return single(sphere_case(mi, 41700.0) if name == 'sphere' else dachshund_case(mi))
+    """The case ``name`` ('sphere' or 'dachshund') of the main run, all bounces
+    (cases.multi_bounce: fake fur's multiple scattering against fibre strands)."""
+    return multi_bounce(sphere_case(mi, 41700.0) if name == 'sphere' else dachshund_case(mi))
 
 
 def method_scene(mi, case, method, workdir):
@@ -125,14 +134,15 @@ def run_case(mi, case, spps, ref_spp, workdir, variant, rounds):
         timed_render(mi, s, 1, 0)
     ref, ref_s = timed_render(mi, scene_real, ref_spp, 10 ** 6)
     times = method_times(case['name'], spps, workdir, variant, rounds)
+    inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
     rows = []
     for method, scene in (('fake fur', scene_fake), ('curved skin', scene_curved),
                           ('curved + layer', scene_layer), ('strands', scene_real)):
         for spp in spps:
             img, _ = timed_render(mi, scene, spp, 1000 * spp)
             rows.append(dict(method=method, spp=spp, time=times[method][spp],
+                             inner_ciede2000=errors(img, ref, inner)['ciede2000'],
                              **errors(img, ref, mask)))
-    inner = object_mask(mi, case['scene'], case['key'], dilate=-3)
     conv_spp = max(spps) * 4
     floors, images = {}, {'reference': ref}
     for method, scene, seed in (('fake fur', scene_fake, 7), ('curved skin', scene_curved, 10),
@@ -173,7 +183,28 @@ def run_case(mi, case, spps, ref_spp, workdir, variant, rounds):
                                              [r[metric] for r in real], f)
         summary[metric] = dict(floor=f, t_fake=t_fake, t_real=t_real,
                                extrapolated=extrapolated, ratio=t_real / t_fake)
+    info['levels'] = level_times(rows)
     return rows, info, summary, images
+
+
+def level_times(rows):
+    """{(method, where): (seconds or None, least error, extrapolated)}: the time each
+    method of ``rows`` needs to come within LEVEL_INTERIOR of the reference in the
+    interior and LEVEL_OBJECT over the object (log-log interpolated, time_to_reach);
+    None where a fake-fur method's error stays above the level at every spp (it
+    converges to its own image, not the reference's)."""
+    out = {}
+    for method in ('fake fur', 'curved skin', 'curved + layer', 'strands'):
+        r = [x for x in rows if x['method'] == method]
+        for where, col, level in (('interior', 'inner_ciede2000', LEVEL_INTERIOR),
+                                  ('object', 'ciede2000', LEVEL_OBJECT)):
+            e = [x[col] for x in r]
+            if method != 'strands' and min(e) > level:
+                out[(method, where)] = (None, min(e), False)
+                continue
+            sec, extrapolated = time_to_reach([x['time'] for x in r], e, level)
+            out[(method, where)] = (sec, min(e), extrapolated)
+    return out
 
 
 def sweep(mi, spp_fake, spp_real, workdir, quick):
@@ -182,11 +213,11 @@ def sweep(mi, spp_fake, spp_real, workdir, quick):
     base = 41700.0
     densities = (0.25, 1.0, 4.0) if quick else (0.2, 0.5, 1.0, 2.0, 4.0)
     for k in densities:
-        case = single(sphere_case(mi, base * k, res=(128, 128)))
+        case = multi_bounce(sphere_case(mi, base * k, res=(128, 128)))
         out.append(('density', k, sweep_point(mi, case, spp_fake, spp_real, workdir)))
     distances = (4.5, 1.6, 1.12) if quick else (4.5, 2.5, 1.6, 1.25, 1.12)
     for dist in distances:
-        case = single(sphere_case(mi, base, distance=dist, res=(128, 128)))
+        case = multi_bounce(sphere_case(mi, base, distance=dist, res=(128, 128)))
         out.append(('distance', dist, sweep_point(mi, case, spp_fake, spp_real, workdir)))
     return out
 
@@ -318,7 +349,8 @@ def fmt(x, digits=4):
 def report_sweeps(sweeps, machine, path):
     lines = ['# Where fake fur stops being a stand-in (sphere, converged images)', '',
              f'Machine: {machine}. Generated by `benchmarks/speed_vs_error.py`. Converged '
-             'fake fur (256 spp) against converged strands (512 spp), single scattering; '
+             'fake fur (256 spp) against converged strands (512 spp), all bounces (`path` '
+             'to depth 32, fake fur\'s multiple scattering against fibre strands); '
              '"interior": the sphere eroded by 3 pixels, away from the silhouette. '
              '"fake fur": Goldman\'s flat skin; "curved": over curved skin (the coat\'s '
              '`curved`); "layer": curved, with the fur layer past the skin (`shell`); '
@@ -366,8 +398,10 @@ def report(results, machine, path):
                   f'{info["hairs_per_pixel"]:.1f} hairs per pixel), grown in '
                   f'{info["grow_s"]:.2f} s, written in {info["write_s"]:.1f} s, loaded in '
                   f'{info["load_s"]:.1f} s. Reference: strands at {info["ref_spp"]} spp, '
-                  f'{info["ref_s"]:.1f} s. Errors over {info["mask_px"]:,} pixels of the '
-                  f'object.', '',
+                  f'{info["ref_s"]:.1f} s. All bounces: `path` to depth 32 (Russian '
+                  'roulette from 16), fake fur with its multiple-scattering term, the '
+                  'strands with the fibre-normalised hair. Errors over '
+                  f'{info["mask_px"]:,} pixels of the object.', '',
                   f'Times: each method in a fresh process (median of 3 renders after a '
                   f'warm-up), the methods alternating, medians of {info["rounds"]} rounds.',
                   '',
@@ -387,6 +421,27 @@ def report(results, machine, path):
                          f'strands reach that floor in {s["t_real"]:.3f} s'
                          f'{" (extrapolated)" if s["extrapolated"] else ""}: '
                          f'**{s["ratio"]:.0f}x**.')
+        lines += ['', f'Equal quality that a smooth model can reach: the time to come within '
+                  f'{LEVEL_INTERIOR} mean CIEDE2000 of the reference away from the '
+                  f'silhouette, and within {LEVEL_OBJECT} over the object (the layer\'s '
+                  'outline included), log-log interpolated between the sample counts that '
+                  'bracket it ("no" where the method\'s least error, given, stays above '
+                  'it; "extrap." past the strands\' last sample count); the speed-up is the '
+                  'strands\' time over the method\'s.', '',
+                  '| method | interior: time | speed-up | object: time | speed-up |',
+                  '|---|---:|---:|---:|---:|']
+        lv = info['levels']
+        for m in ('fake fur', 'curved skin', 'curved + layer', 'strands'):
+            cells = []
+            for where in ('interior', 'object'):
+                sec, least, extrapolated = lv[(m, where)]
+                if sec is None:
+                    cells += [f'no (least {least:.2f})', '-']
+                    continue
+                cells += [f'{sec:.3f} s' + (' (extrap.)' if extrapolated else ''),
+                          '1x' if m == 'strands' else
+                          f'**{lv[("strands", where)][0] / sec:.1f}x**']
+            lines.append(f'| {m} | ' + ' | '.join(cells) + ' |')
         t = info['times']
         lines += ['', f'The outline ({info["fake_conv_spp"]} spp, converged): mean CIEDE2000 '
                   f'over the object ({info["mask_px"]:,} px, the layer\'s outline included), '

@@ -100,6 +100,10 @@ BENCHMARKS = {
                   'strands against its fake fur, mean chromaticity and luminance, single and '
                   'multiple scattering, sphere, Dachshund and cow', 'about 10 min (estimated)',
                   ('hybrid_colour.md',)),
+        Benchmark('validation/multiple_patch.py', 'The multiple-scattering term against '
+                  'strands on a flat patch: per-channel ratios for six coats, three '
+                  'densities, two hair directions, sky and directional lights',
+                  'about 13 min (measured)', ('multiple_patch.md',)),
         Benchmark('validation/curved_skin.py', 'Flat and curved skin against strands: '
                   'interior luminance, alpha(E) and the light side ray by ray',
                   'about 10 min (estimated)', ('curved_skin.md',)),

@@ -303,15 +303,29 @@ def white_albedo_parts(v, t, prm):
 
 
 def multiple_scattering(e, l, t, prm):
-    """(1 - E(E)) C_ms L.z / pi, per row of e, l (MODEL.md)."""
+    """M(E) L.z / pi, per row of e, l (MODEL.md): the chain of bounces between hair and
+    skin, A(E), less the single-scattering albedo E_1(E), clipped at 0."""
     ch, cs = np.asarray(prm['hair_color']), np.asarray(prm['skin_color'])
     cp = np.asarray(prm['specular_color'])
-    s_skin, h_d, h_s, mean_alpha = white_albedo_parts(e, t, prm)
-    a_e = alpha(e, t, prm)
-    lost = np.clip(1 - (a_e * (h_d + h_s) + (1 - a_e) * s_skin), 0, 1)
-    leave = np.clip(mean_alpha * (h_d + h_s) + (1 - mean_alpha) * s_skin, 0, 1)[:, None]
-    hair = (prm['kd'] * ch + prm['ks'] * cp) * 0.5 * (prm['reflect'] + prm['transmit'])
-    albedo = np.clip(mean_alpha * hair + (1 - mean_alpha) * prm['kd_skin'] * cs, 0, 1)[None]
-    c_ms = np.where(albedo >= 1, 1.0,
-                    albedo ** 2 * leave / np.maximum(1 - albedo * (1 - leave), 1e-6))
-    return c_ms * (lost * np.maximum(l[:, 2], 0.0) / math.pi)[:, None]
+    k = prm['kd'] + prm['ks']
+    kd_w, ks_w = (prm['kd'] / k, prm['ks'] / k) if k > 0 else (0.5, 0.5)
+    s_skin, h_d, h_s, _ = white_albedo_parts(e, t, prm)
+    g_d = h_d / kd_w if kd_w > 0 else white_albedo_parts(e, t, dict(prm, kd=1.0, ks=0.0))[1]
+    g_s = h_s / ks_w if ks_w > 0 else white_albedo_parts(e, t, dict(prm, kd=0.0, ks=1.0))[2]
+    a_e = alpha(e, t, prm)[:, None]
+    esc = (kd_w * g_d + ks_w * g_s)[:, None]
+    rho = 0.5 * (prm['reflect'] + prm['transmit'])
+    a_h = np.clip((prm['kd'] * ch + prm['ks'] * cp) * rho, 0, 1)[None]
+    a_s = np.clip(prm['kd_skin'] * cs, 0, 1)[None]
+    # R_H = a_h (g/2 + g/2 R_K + (1 - g) R_H), R_K = a_s (S + (1 - S) R_H), g = g_d
+    if np.all(a_h >= 1) and np.all(a_s >= 1):
+        r_h = np.ones_like(a_h)
+    else:
+        r_h = np.where((a_h >= 1) & (a_s >= 1), 1.0, a_h * 0.5 * g_d * (1 + a_s * s_skin) / (
+            1 - a_h * (1 - g_d + 0.5 * g_d * a_s * (1 - s_skin))))
+    r_k = a_s * (s_skin + (1 - s_skin) * r_h)
+    chain = a_e * a_h * (0.5 * esc + 0.5 * g_d * r_k + (1 - 0.5 * esc - 0.5 * g_d) * r_h) \
+        + (1 - a_e) * r_k
+    single = a_e * rho * (prm['kd'] * ch * g_d + prm['ks'] * cp * g_s[:, None]) \
+        + (1 - a_e) * a_s * s_skin
+    return np.maximum(chain - single, 0) * (np.maximum(l[:, 2], 0.0) / math.pi)[:, None]

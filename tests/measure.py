@@ -5,6 +5,7 @@ opacity for them). tests/test_strands.py, test_curvature.py and test_layer.py, a
 benchmarks/validation/opacity.py, curve_coverage.py and outline_coverage.py use them."""
 
 import math
+import os
 
 import numpy as np
 
@@ -113,3 +114,72 @@ def crossings(scene, origins, directions, step=1e-3, most=60):
         if not alive.any():
             return count
     raise ValueError(f'crossings: a ray met more than {most} strands')
+
+
+# -- a flat patch of coat: fake fur against strands grown from it -----------------
+
+PATCH_HALF = 1.0   # the skin: a square of side 2 at z = 0, normal +z
+VIEW_HALF = 0.25   # the camera's square, at the patch's centre: hairs 0.08 long stay
+#                    far from its edge for light and views to 60 degrees from N
+
+
+def patch_coat(d_ah, hair, skin, tangent=(1.0, 1.0, 3.0), length=0.08, rb=2e-4, rt=1e-4):
+    """A coat of ``d_ah`` = D A_h (hair_count 0, the limit that strands grown by
+    Poisson sampling follow), hair and skin colours as linear RGB; other parameters
+    fakefur's defaults. Hairs 0.08 long, of radii 2e-4 and 1e-4."""
+    return dict(density=d_ah / (length * (rb + rt)), length=length, radius_base=rb,
+                radius_tip=rt, tangent=tuple(tangent), hair=tuple(hair), skin=tuple(skin))
+
+
+def patch_scene(mi, coat, view, light, depth, res, **bsdf):
+    """The patch under ``coat`` as fake fur (a dict scene): an orthographic camera from
+    ``view`` degrees off the normal (azimuth 0), seeing VIEW_HALF about the centre;
+    ``light`` 'sky' (a uniform white environment of radiance 1) or (theta, phi) in
+    degrees, a directional light of irradiance 1 from there; ``path`` to ``depth``
+    (Russian roulette from 16). ``bsdf``: fakefur parameters beside the coat's."""
+    t = math.radians(view)
+    origin = [5.0 * math.sin(t), 0.0, 5.0 * math.cos(t)]
+    to_world = mi.ScalarTransform4f().look_at(origin=origin, target=[0, 0, 0], up=[0, 1, 0])
+    if light == 'sky':
+        emitter = {'type': 'constant', 'radiance': 1.0}
+    else:
+        th, ph = (math.radians(a) for a in light)
+        emitter = {'type': 'directional', 'irradiance': 1.0, 'direction': [
+            -math.sin(th) * math.cos(ph), -math.sin(th) * math.sin(ph), -math.cos(th)]}
+    fur = dict({'type': 'fakefur', 'density': coat['density'], 'length': coat['length'],
+                'radius_base': coat['radius_base'], 'radius_tip': coat['radius_tip'],
+                'hair_count': 0, 'tangent': list(coat['tangent']),
+                'hair_color': {'type': 'rgb', 'value': list(coat['hair'])},
+                'skin_color': {'type': 'rgb', 'value': list(coat['skin'])}}, **bsdf)
+    return {'type': 'scene',
+            'integrator': {'type': 'path', 'max_depth': depth, 'rr_depth': 16},
+            'sensor': {'type': 'orthographic',
+                       'to_world': to_world @ mi.ScalarTransform4f().scale(
+                           [VIEW_HALF, VIEW_HALF, 1.0]),
+                       'film': {'type': 'hdrfilm', 'width': res, 'height': res,
+                                'rfilter': {'type': 'box'}},
+                       'sampler': {'type': 'independent'}},
+            'light': emitter,
+            'skin': {'type': 'rectangle', 'bsdf': fur,
+                     'to_world': mi.ScalarTransform4f().scale([PATCH_HALF, PATCH_HALF, 1.0])}}
+
+
+def grow_patch(mi, coat, folder, seed=0):
+    """Strands of ``coat`` on the patch, written under ``folder``: (curve, tangents)."""
+    from fakefur_mi import strands as S
+    skin = mi.load_dict({'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(
+        [PATCH_HALF, PATCH_HALF, 1.0])})
+    st = S.grow(skin, coat['density'], coat['length'], coat['radius_base'],
+                coat['radius_tip'], seed=seed, tangent=coat['tangent'])
+    curve, tangents = os.path.join(folder, 'patch.txt'), os.path.join(folder, 'patch.npy')
+    S.write(st, curve, tangents)
+    return curve, tangents
+
+
+def patch_radiance(mi, scene, spp, seed, blocks=4):
+    """(mean RGB, standard error) of a render of ``scene`` (a dict): the error from the
+    spread of blocks x blocks sub-squares' means (samples and strand placement both)."""
+    img = np.array(mi.render(mi.load_dict(scene), spp=spp, seed=seed), np.float64)[..., :3]
+    h = img.shape[0] // blocks
+    means = img[:h * blocks, :h * blocks].reshape(blocks, h, blocks, h, 3).mean(axis=(1, 3))
+    return img.reshape(-1, 3).mean(0), means.reshape(-1, 3).std(0, ddof=1) / blocks

@@ -264,12 +264,10 @@ def test_the_halves_agree_under_single_scattering(variant_llvm_ad_rgb, monkeypat
     assert dchroma < 0.01 and abs(ratio - 1) < 0.05, (dchroma, ratio)
 
 
-@pytest.mark.xfail(strict=True, reason='the multiple-scattering term\'s colour is too '
-                   'saturated against multi-bounce fibre strands (0.028 in red '
-                   'chromaticity on the sphere; benchmarks/results/hybrid_colour.md): the '
-                   'term\'s physics, issue 32')
 def test_the_halves_agree_under_multiple_scattering(variant_llvm_ad_rgb, monkeypatch):
-    """The coat's multiple scattering against fibre strands, multi-bounce (depth 32)."""
+    """The coat's multiple scattering against fibre strands, multi-bounce (depth 32):
+    the chain of bounces between hair and skin (MODEL.md). The first colour series,
+    A^2 E_b / (1 - A (1 - E_b)), was 0.028 too red in chromaticity here."""
     s, f, _ = halves(monkeypatch, 'sphere', multiple=True)
     dchroma, ratio = agree(s, f)
     assert dchroma < 0.01 and abs(ratio - 1) < 0.05, (dchroma, ratio)

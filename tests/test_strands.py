@@ -243,6 +243,31 @@ def test_a_non_absorbing_strand_coat_returns_all_light_in_a_white_furnace(strand
     assert means['goldman'][0] > 1.05, means
 
 
+FIG4_COAT = ((0.637597, 0.287441, 0.177888), (1.0, 0.467784, 0.533276))
+
+
+@pytest.mark.parametrize('colours, light, tol', [
+    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), 'sky', 0.01),
+    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), (45.0, 0.0), 0.02),
+    (FIG4_COAT, 'sky', 0.03)], ids=['white-sky', 'white-light', 'tan-sky'])
+def test_multiple_scattering_matches_fibre_strands_on_a_patch(strands, tmp_path, colours,
+                                                                 light, tol):
+    """The coat with its multiple-scattering term against fibre strands grown from it, all
+    bounces (depth 32), on a flat patch seen face-on (D A_h 0.5, T (1, 1, 3)): per
+    channel, the image means agree within ``tol`` plus 3 standard errors. The tolerances are the
+    model's, as benchmarks/results/multiple_patch.md measures it on this coat (white
+    0.2 % under the sky, 1.1 % under the light; tan 1.1-2.4 %); the first colour
+    series, A^2 E_b / (1 - A (1 - E_b)), gave the tan coat 5.1 % too much red here."""
+    coat = measure.patch_coat(0.5, *colours)
+    curve, tangents = measure.grow_patch(mi, coat, str(tmp_path))
+    scene = measure.patch_scene(mi, coat, 0, light, 32, 32)
+    fake, _ = measure.patch_radiance(mi, scene, 16, 1)
+    real, se = measure.patch_radiance(
+        mi, strands.strand_scene(scene, 'skin', curve, tangents, normalization='fibre'),
+        256, 2)
+    assert np.all(np.abs(fake - real) <= tol * real + 3 * se), (fake, real, se)
+
+
 @pytest.mark.parametrize('extra', [{}, {'normalization': 'fibre'},
                                    {'normalization': 'fibre', 'exponent': 150.0, 'ks': 0.8},
                                    {'normalization': 'fibre', 'exponent': 0.0},

@@ -379,8 +379,9 @@ class FakeFurShellBSDF:
         if self.m_fibre:
             # the light that single scattering loses (the layer's shadow on the hair,
             # the skin under it), back as multiply scattered light, as the coat's:
-            # lost C_ms L.z / pi about the layer's normal
-            c_ms, _, _, _ = multiple.multiple_scattering_series(e, p)
+            # lost C_ms L.z / pi about the layer's normal, C_ms the colour of what a
+            # hair's single scattering loses
+            c_ms = multiple.hair_loss_colour(e, p)
             lost = layer.layer_lost(p.tangent, p.layer_hairs, p.hair_count, curvature)
             diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * INV_PI)
         return diffuse, glossy

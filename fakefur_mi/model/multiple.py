@@ -132,12 +132,13 @@ def coat_highlight(v, p, ks_w):
         rho = s_l * r_t
         wide = rho > EPS
         inv_rho = 1.0 / dr.select(wide, rho, 1.0)
-        # acos clamped inside (-1, 1), so that its derivative stays finite
-        phi_max = dr.select(wide, dr.acos(dr.clip(-mu * inv_rho, -1.0 + 1e-6, 1.0 - 1e-6)),
+        # acos clamped inside (-1, 1), so that its derivative stays finite (at 1e-7 from
+        # +-1: 1e-6 moved the arc by 1.4e-3 rad, which M(E) passes on)
+        phi_max = dr.select(wide, dr.acos(dr.clip(-mu * inv_rho, -1.0 + 1e-7, 1.0 - 1e-7)),
                             dr.select(mu > 0.0, math.pi, 0.0))
         # the arc where f_surf is 1 (L.z >= w_max), then the one down to the horizon
         phi_c = dr.select(wide, dr.acos(dr.clip((p.surface_cos_max - mu) * inv_rho,
-                                                -1.0 + 1e-6, 1.0 - 1e-6)),
+                                                -1.0 + 1e-7, 1.0 - 1e-7)),
                           dr.select(mu >= p.surface_cos_max, phi_max, 0.0))
         phi_c = dr.minimum(phi_c, phi_max)
         arc = 0.0
@@ -153,33 +154,74 @@ def coat_highlight(v, p, ks_w):
 
 
 def multiple_scattering(e, l, p, alpha_e):
-    """The light the single-scattering model loses, back as multiply scattered light:
-    (1 - E(E)) C_ms L.z / pi (:func:`multiple_scattering_albedo` times L.z / pi)."""
+    """The light the single-scattering model misses, back as multiply scattered light:
+    M(E) L.z / pi (:func:`multiple_scattering_albedo` times L.z / pi)."""
     return multiple_scattering_albedo(e, p, alpha_e) * (dr.maximum(l.z, 0.0) * INV_PI)
 
 
 def multiple_scattering_albedo(e, p, alpha_e):
-    """(1 - E(E)) C_ms: the albedo of the multiple-scattering lobe, with E(E) =
-    alpha(E) (H_d + H_s(E)) + (1 - alpha(E)) S the white coat's albedo, C_ms = A^2 E_b /
-    (1 - A (1 - E_b)) the geometric series of bounces of albedo A inside the coat, E_b
-    the chance to leave after one. ``alpha_e`` is alpha(E)."""
-    c_ms, s_skin, h_d, h_s = multiple_scattering_series(e, p)
-    lost = dr.clip(1.0 - (alpha_e * (h_d + h_s) + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
-    return c_ms * lost
+    """M(E) = max(0, A(E) - E_1(E)): the coat's albedo from the chain of bounces
+    between hair and skin (:func:`bounce_deficits`),
+
+        A(E) = alpha(E) a_h (e/2 + h/2 R_K + (1 - e/2 - h/2) R_H) + (1 - alpha(E)) R_K,
+
+    e = K_d^w h + K_s^w g_s(E) the white hair's escape seen from E, less the
+    single-scattering model's own coloured albedo E_1(E) by the same integrals
+    (``alpha_e`` is alpha(E)). For the white coat A = 1 and E_1 = E(E): M = 1 - E(E),
+    what single scattering loses."""
+    return multiple_scattering_series(e, p, alpha_e)[0]
 
 
-def multiple_scattering_series(e, p):
-    """(C_ms, S, H_d, H_s(E)): the geometric series of bounces inside the coat that
-    colours its multiply scattered light, C_ms = A^2 E_b / (1 - A (1 - E_b)), and the
-    white coat's integrals it is made of (:func:`multiple_scattering_albedo`)."""
+def multiple_scattering_series(e, p, alpha_e):
+    """(M(E), 1 - E(E)): the multiple-scattering albedo (:func:`multiple_scattering_albedo`)
+    and what the white coat's single scattering loses, whose ratio colours the light
+    that the fur layer's single scattering loses.
+
+    M = A(E) - E_1(E), written without its cancellation: the hair's part as its
+    coloured single-scattering loss less what the chain's deficits 1 - R_H, 1 - R_K
+    keep back, the skin's as a_s (1 - S) R_H, so that float32 keeps M's digits where
+    it is small against A and E_1."""
     kd_w, ks_w = white_weights(p)
-    s_skin, h_d, mean_alpha = coat_quadrature(p, kd_w)
-    h_s = coat_highlight(e, p, ks_w)
-    leave = dr.clip(mean_alpha * (h_d + h_s) + (1.0 - mean_alpha) * s_skin, 0.0, 1.0)
-    hair = (p.hair_color * p.kd + p.specular_color * p.ks) * (0.5 * (p.reflect + p.transmit))
-    albedo = dr.clip(hair * mean_alpha + p.skin_color * (p.kd_skin * (1.0 - mean_alpha)),
-                     0.0, 1.0)
-    denom = dr.maximum(1.0 - albedo * (1.0 - leave), 1e-6)
-    c_ms = albedo * albedo * leave / denom
-    c_ms = dr.select(albedo >= 1.0, 1.0, c_ms)  # white: the series sums to 1 exactly
-    return c_ms, s_skin, h_d, h_s
+    s_skin, h, _ = coat_quadrature(p, 1.0)
+    g_s = coat_highlight(e, p, 1.0)
+    escape = kd_w * h + ks_w * g_s          # e: the white hair's escape seen from E
+    lost = dr.clip(1.0 - (alpha_e * escape + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
+    f_dir = 0.5 * (p.reflect + p.transmit)
+    hair = (p.hair_color * p.kd + p.specular_color * p.ks) * f_dir
+    a_h = dr.clip(hair, 0.0, 1.0)
+    a_s = dr.clip(p.skin_color * p.kd_skin, 0.0, 1.0)
+    u_h, u_k = bounce_deficits(a_h, a_s, h, s_skin)
+    # a_h less E_1's hair part: the hair's coloured loss (less a_h's clip, if any)
+    hair_lost = (f_dir * (p.hair_color * (p.kd * (1.0 - h))
+                          + p.specular_color * (p.ks * (1.0 - g_s))) - (hair - a_h))
+    at_hair = hair_lost - a_h * (0.5 * h * u_k + (1.0 - 0.5 * escape - 0.5 * h) * u_h)
+    at_skin = a_s * (1.0 - s_skin) * (1.0 - u_h)
+    return dr.maximum(alpha_e * at_hair + (1.0 - alpha_e) * at_skin, 0.0), lost
+
+
+def bounce_deficits(a_h, a_s, h, s_skin):
+    """(1 - R_H, 1 - R_K) of the chain of bounces between hair and skin: an event at a
+    hair (albedo a_h) sends half its light up, which leaves the coat with the white
+    hair's escape h, and half down, which reaches the skin with the same h; the rest
+    meets another hair. The skin's light (albedo a_s) leaves with S and meets a hair
+    otherwise. R_H, R_K, the coloured chance that an event's light leaves at last,
+    solve R_H = a_h (h/2 + h/2 R_K + (1 - h) R_H), R_K = a_s (S + (1 - S) R_H):
+
+        1 - R_H = ((1 - a_h) + a_h h (1 - a_s) / 2) / ((1 - a_h) + a_h h (1 - a_s (1 - S) / 2))
+        1 - R_K = (1 - a_s) + a_s (1 - S) (1 - R_H)
+
+    sums of terms >= 0, and 0 for a white coat whatever h."""
+    num = (1.0 - a_h) + (0.5 * h) * a_h * (1.0 - a_s)
+    den = (1.0 - a_h) + h * a_h * (1.0 - 0.5 * a_s * (1.0 - s_skin))
+    u_h = dr.clip(num / dr.maximum(den, 1e-12), 0.0, 1.0)
+    u_k = (1.0 - a_s) + a_s * (1.0 - s_skin) * u_h
+    return u_h, u_k
+
+
+def hair_loss_colour(e, p):
+    """The colour of the light that single scattering loses at a hair seen from E:
+    M(E) / (1 - E(E)) with alpha(E) = 1 (:func:`multiple_scattering_series`), in
+    [0, 1]; 1 for the white coat. The fur layer's outline, where the ray meets a hair,
+    colours the light its single scattering loses with it."""
+    m, lost = multiple_scattering_series(e, p, 1.0)
+    return dr.clip(m / dr.maximum(lost, 1e-6), 0.0, 1.0)
