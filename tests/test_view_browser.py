@@ -95,6 +95,18 @@ def one_spp(pg):
     settle(pg)
 
 
+def lab_hue(srgb8):
+    """CIELAB (hue in degrees, lightness L*) of an 8-bit sRGB colour."""
+    import colour
+    L, a, b = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.asarray(srgb8, np.float64)[..., :3] / 255))
+    return np.degrees(np.arctan2(b, a)) % 360, L
+
+
+def angle_between(a, b):
+    d = abs(a - b) % 360
+    return min(d, 360 - d)
+
+
 def status(pg):
     return pg.locator('#status').inner_text()
 
@@ -122,8 +134,16 @@ def test_a_slider_changes_the_image(page):
     after = canvas_pixels(page)
     assert float(page.locator('[data-control="dog.bsdf.density"]').input_value()) < 50
     assert np.abs(after - before).mean() > 3, np.abs(after - before).mean()
-    # the dog's skin shows: pinker (more red than blue, more than before)
-    assert (after[..., 0] - after[..., 2]).mean() > (before[..., 0] - before[..., 2]).mean()
+    # the dog's skin shows: where the image changed, its CIELAB hue moves from between
+    # the fur's (sRGB 209, 146, 117: hue 51) and the skin's (255, 182, 193: hue 10) to
+    # the skin's, and it gets lighter (the skin is the lighter of the two)
+    changed = np.abs(after - before).sum(-1) > 10
+    hue = {'before': lab_hue(before[changed].mean(0)), 'after': lab_hue(after[changed].mean(0)),
+           'fur': lab_hue((209, 146, 117)), 'skin': lab_hue((255, 182, 193))}
+    to_skin = {k: angle_between(hue[k][0], hue['skin'][0]) for k in ('before', 'after')}
+    assert to_skin['after'] < angle_between(hue['after'][0], hue['fur'][0]), hue
+    assert to_skin['after'] < to_skin['before'] - 5, hue
+    assert hue['after'][1] > hue['before'][1], hue
 
 
 def test_drag_orbits_shift_drag_pans_wheel_zooms(page):
