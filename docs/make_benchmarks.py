@@ -80,6 +80,12 @@ BENCHMARKS = {
         Benchmark('real_coat.py', 'One Dachshund at the hair densities quoted for dogs '
                   '(2,325 and 9,000 hairs per cm^2): fake fur against strands, memory, '
                   'set-up, render and error', '15 min (measured)', ('real_coat.md',)),
+        Benchmark('fit_calibration.py', 'Does the fit\'s report tell the truth? Random coats '
+                  'fitted on a sphere and the third-party cow: how often the reported 3-sigma '
+                  'intervals cover the truth, the fitted coat\'s error against the true one\'s, '
+                  'the report\'s share of the time; `--scan`: a two-view fit of the cow at '
+                  '320x240 against the loop alone', '11 min; `--scan` about 10 min (measured)',
+                  ('fit_calibration.md', 'fit_scan.md')),
         Benchmark('fit_to_strands.py', 'Fake fur fitted to strand renders in one view and '
                   'light, checked in others (`--reference fibre`, `hair`: multi-bounce)',
                   'about 15 min a reference (estimated)',

@@ -264,20 +264,33 @@ def cmd_fit(args):
     try:
         result = fit(args.scene, list(args.target), names, iters=args.iters,
                      spp=args.spp or 8, lr=args.lr, defines=defines, seed=args.seed,
-                     views=views, stop=lambda: _interrupted, report=not args.no_report)
+                     views=views, stop=lambda: _interrupted, report=not args.no_report,
+                     global_search=not args.no_global)
         with atomic_outputs([out, plot]) as (tmp_xml, tmp_png):
             fitted_xml(result, tmp_xml, defines)
             plot_fit(result, tmp_png)
     except FitError as e:
         raise CLIError(str(e))
-    for when, report in (('before', result.before), ('after', result.after)):
-        if report is not None:
-            print(f'fakefur: what the target constrains, {when} the fit:', file=sys.stderr)
-            for line in report.lines():
-                print(f'fakefur:   {line}', file=sys.stderr)
-    report = result.after or result.before
+    stage = result.stage
+    if stage is not None:
+        best = stage.starts[stage.best]
+        print(f'fakefur: global stage: {len(stage.starts)} starts of '
+              f'{", ".join(stage.names)} at 1/{stage.factor} resolution in '
+              f'{stage.seconds:.1f} s; the best, from '
+              + ', '.join(f'{n} {np.exp(v):.3g}' for n, v in zip(stage.names, best['start']))
+              + ', went on', file=sys.stderr)
+    report = result.after
+    if report is not None:
+        print(f'fakefur: what the target constrains, after the fit '
+              f'({result.report_seconds:.1f} s):', file=sys.stderr)
+        for line in report.lines():
+            print(f'fakefur:   {line}', file=sys.stderr)
     for w in (report.warnings() if report else []):
         print(f'fakefur: warning: {w}', file=sys.stderr)
+    if not result.converged and not result.interrupted:
+        print(f'fakefur: warning: the loss was still falling beyond its noise after '
+              f'{len(result.losses)} iterations: more --iters would lower it',
+              file=sys.stderr)
     for name, key in result.keys:
         v = np.asarray(result.values[key]).ravel()
         shown = ', '.join(f'{x:.4g}' for x in v[:3]) + (' ...' if v.size > 3 else '')
@@ -467,10 +480,14 @@ def build_parser():
     p.add_argument('--no-report', action='store_true',
                    help="skip the report of what the target constrains (it costs a few "
                         "renders)")
+    p.add_argument('--no-global', action='store_true',
+                   help='skip the global stage (short fits from a grid of the exponent, '
+                        'density, ... on a log scale at low resolution) before the fit')
     p.add_argument('--params', required=True, metavar='a,b,...',
                    help='fakefur parameters to fit, e.g. hair_color,density')
     p.add_argument('--iters', type=positive_int, default=100,
-                   help='Adam iterations (default 100)')
+                   help='Adam iterations at most (default 100): the fit stops sooner once '
+                        'its loss no longer falls beyond its noise')
     p.add_argument('--lr', type=positive_float, default=0.05,
                    help='Adam learning rate (default 0.05)')
     p.add_argument('--spp', type=positive_int,

@@ -24,6 +24,8 @@ from .params import COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, shape_name
 from .scene import Progress, SceneError, load_scene
 
 FITTABLE = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS)
+# seconds of the last fit's parts (loop, stage_steps, jacobians, ...), for the benchmark
+TIMINGS = {}
 NOT_DIFFERENTIABLE = ('hair_count', 'tangent_space')
 REL_EPS = 1e-2
 
@@ -42,7 +44,9 @@ def load_target(path):
 
 def fakefur_prefixes(params):
     """Traversal prefixes of the scene's fakefur BSDFs (they alone expose hair_count)."""
-    return sorted(k[:-len('.hair_count')] for k in params.keys() if k.endswith('.hair_count'))
+    # in the scene's order, not sorted: an unnamed shape's key holds an address, which
+    # differs between loads of the same scene (the views of a fit)
+    return [k[:-len('.hair_count')] for k in params.keys() if k.endswith('.hair_count')]
 
 
 def resolve(params, names):
@@ -149,7 +153,7 @@ def _as_list(x):
 
 
 def fit(scene_path, target, names, iters=100, spp=8, lr=0.05, defines=None, seed=0,
-        progress=True, views=None, stop=None, report=False):
+        progress=True, views=None, stop=None, report=False, global_search=True, polish=True):
     """Fit fakefur parameters ``names`` of the XML scene to ``target``.
 
     ``target`` is a path or an array, or a list of them: one per view. ``views`` is a
@@ -175,7 +179,7 @@ def fit(scene_path, target, names, iters=100, spp=8, lr=0.05, defines=None, seed
         except SceneError as e:
             raise FitError(str(e)) from None
     result = fit_scene(scenes, targets, names, iters, spp, lr, seed, progress, stop=stop,
-                       report=report)
+                       report=report, global_search=global_search, polish=polish)
     result.scene_path = scene_path
     return result
 
@@ -188,6 +192,28 @@ LR_SCALE = {'log': 2.0, 'unit': 1.0, 'free': 1.0}
 # (Polyak averaging), while the learning rate falls to a tenth along a cosine.
 AVERAGE_TAIL = 0.25
 FINAL_LR = 0.1
+# The stopping rule: every max(PLATEAU_WINDOW, iters / 12) iterations the mean loss of
+# the last window is compared with the window before; once it is not lower by
+# PLATEAU_SIGMAS standard errors, the fit averages its tail and stops.
+PLATEAU_WINDOW = 10
+PLATEAU_SIGMAS = 2.0
+# The global stage: starts at the start value times GLOBAL_STEP ** k (k = -2 .. 2 for
+# one log parameter), GLOBAL_ITERS Adam steps each (learning rate x GLOBAL_LR) at
+# GLOBAL_SPP, the films shrunk by up to COARSE_FACTOR (no fewer than COARSE_MIN pixels
+# across). The ends are compared by GLOBAL_CHECKS renders each at GLOBAL_CHECK_SPP with
+# common random numbers; another start that ends a factor GLOBAL_DISTINCT away, within
+# GLOBAL_SIGMAS standard errors of the best loss, is a rival minimum.
+GLOBAL_STEP = 3.0
+GLOBAL_STARTS = 5
+GLOBAL_ITERS = 8
+GLOBAL_LR = 2.0
+GLOBAL_SPP = 4
+COARSE_FACTOR = 4
+COARSE_MIN = 16
+GLOBAL_DISTINCT = 1.5
+GLOBAL_SIGMAS = 2.0
+GLOBAL_CHECKS = 4       # the ends' losses: renders each, common random numbers
+GLOBAL_CHECK_SPP = 16
 
 
 def check_layer_heights(scenes, names):
@@ -221,27 +247,74 @@ class _Problem:
                                mi.TensorXf(target.astype(np.float32))))
         first = self.views[0][1]
         self.resolved = resolve(first, names)
-        for _, params, _ in self.views[1:]:
-            if resolve(params, names) != self.resolved:
-                raise FitError('the views resolve the parameters to different scene keys')
+        # each view's own keys, by position (an unnamed shape's key differs per load)
+        self.keys = []
+        for _, params, _ in self.views:
+            mine = resolve(params, names)
+            if [n for n, _ in mine] != [n for n, _ in self.resolved]:
+                raise FitError('the views differ in their fakefur BSDFs: give every view '
+                               'the same scene, changed only by its <default>s')
+            self.keys.append({k0: k for (_, k0), (_, k) in zip(self.resolved, mine)})
         check_layer_heights(scenes, names)
         self.latents = [Latent(n, k, first[k]) for n, k in self.resolved]
+        self.films = [mi.traverse(scene.sensors()[0]) for scene in scenes]
+        self.full = [(list(f['film.size']), list(f['film.crop_size']),
+                      list(f['film.crop_offset'])) for f in self.films]
+        self.targets = [t for _, _, t in self.views]
+
+    def coarse_factor(self):
+        """The largest factor <= COARSE_FACTOR that divides every view's film and leaves
+        it at least COARSE_MIN pixels across, or 1 (a film with a crop window stays whole)."""
+        for f in range(COARSE_FACTOR, 1, -1):
+            if all(size == crop and offset == [0, 0] and size[0] % f == 0 and size[1] % f == 0
+                   and min(size) // f >= COARSE_MIN for size, crop, offset in self.full):
+                return f
+        return 1
+
+    def set_resolution(self, f):
+        """Render every view at 1 / f of its film's width and height, against its target
+        averaged over f x f pixels (f = 1: as loaded)."""
+        import mitsuba as mi
+        views = []
+        for (scene, params, _), film, target, (size, _, _) in zip(self.views, self.films,
+                                                                   self.targets, self.full):
+            w, h = size[0] // f, size[1] // f
+            film['film.size'] = [w, h]
+            film['film.crop_size'] = [w, h]
+            film.update()
+            t = np.array(target, np.float64)
+            t = t.reshape(h, f, w, f, t.shape[2]).mean(axis=(1, 3)) if f > 1 else t
+            views.append((scene, params, mi.TensorXf(t.astype(np.float32)) if f > 1
+                          else target))
+        self.views = views
 
     def apply(self, values):
         """Set every view's parameters from latent values (key -> Dr.Jit array)."""
-        for _, params, _ in self.views:
+        for (_, params, _), keys in zip(self.views, self.keys):
             for lat in self.latents:
-                params[lat.key] = lat.to_param(values[lat.key])
+                params[keys[lat.key]] = lat.to_param(values[lat.key])
             params.update()
 
-    def loss(self, spp, seed):
-        """The mean loss over the views (a Dr.Jit value, differentiable)."""
+    def decorrelated(self, spp, seed):
+        """(loss, surrogate): the mean loss over the views from one render, and a value
+        whose gradient is the loss's from another, independent one: d/dtheta of
+        mean(w (a - t) b) * 2 with a held fixed. The samples split between the two
+        renders. One render for both would correlate the image with its derivative, and
+        the gradient would then also descend the render's own variance (a bias towards
+        coats that render with less noise: a dimmer highlight and a paler hair)."""
+        import drjit as dr
         import mitsuba as mi
-        total = 0.0
+        sa, sb = max(spp // 2, 1), max(spp - spp // 2, 1)
+        total, surrogate = 0.0, 0.0
         for i, (scene, params, target) in enumerate(self.views):
-            img = mi.render(scene, params, seed=seed + 7919 * i, spp=spp)
-            total = total + loss_fn(img, target)
-        return total / len(self.views)
+            with dr.suspend_grad():
+                a = mi.render(scene, params, seed=seed + 7919 * i, spp=sa)
+            b = mi.render(scene, params, seed=seed + 7919 * i + 3571, spp=sb)
+            weight = dr.detach(2 * (a - target) / (dr.square(target) + REL_EPS))
+            total = total + loss_fn(a, target)
+            surrogate = surrogate + dr.mean(weight * b, axis=None)
+        n = len(self.views)
+        return total / n, surrogate / n
 
     def image(self, view, spp, seed):
         import mitsuba as mi
@@ -249,54 +322,175 @@ class _Problem:
         return np.array(mi.render(scene, params, seed=seed, spp=spp))[..., :3]
 
 
-def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=True,
-              stop=None, report=False):
-    """Fit fakefur parameters ``names`` of loaded scene(s) to linear RGB image(s).
-
-    ``scene`` and ``target`` may be lists (one per view). Adam, with a learning rate
-    per kind of parameter (LR_SCALE) falling along a cosine to FINAL_LR of itself; the
-    result is the mean of the last AVERAGE_TAIL of the iterates. ``stop()``, if given,
-    is asked after an exception (e.g. the render cancelled by Ctrl-C): if it says so,
-    the fit ends early with the best parameters so far (``result.interrupted``).
-    ``report``: also measure identifiability before and after (result.before/after).
-    """
-    import drjit as dr
+def _adam(prob, lr, start):
+    """Mitsuba's Adam over the problem's latents, started at ``start`` (key -> value)."""
     import mitsuba as mi
-    check_ad_variant()
-    if iters < 1 or spp < 1:
-        raise FitError(f'iters and spp must be >= 1, got {iters} and {spp}')
-    scenes = _as_list(scene)
-    targets = [np.asarray(t, np.float64) for t in _as_list(target)]
-    if len(scenes) != len(targets):
-        raise FitError(f'{len(scenes)} scenes but {len(targets)} targets')
-    prob = _Problem(scenes, targets, names)
-    latents = prob.latents
     opt = mi.ad.Adam(lr=lr)
-    for lat in latents:
-        opt[lat.key] = lat.init
-    base_lr = {lat.key: lr * LR_SCALE[lat.kind] for lat in latents}
+    for lat in prob.latents:
+        opt[lat.key] = type(lat.init)(start[lat.key])
+    return opt
 
+
+def _step(prob, opt, latents, spp, seed):
+    """One Adam step: render, backpropagate, step, keep every latent in its range.
+    Returns the loss and the gradient (key -> numpy) the step took."""
+    import drjit as dr
     prob.apply(opt)
-    averaged = max(iters - max(int(iters * (1 - AVERAGE_TAIL)), 0), 1)
-    before = identifiability(prob, spp, seed, averaged) if report else None
-    start_img = prob.image(0, spp * 4, seed)
-    losses, tail = [], []
-    tail_from = max(int(iters * (1 - AVERAGE_TAIL)), 0)
-    bar = Progress(iters, 'fit') if progress else None
-    interrupted = False
+    loss, surrogate = prob.decorrelated(spp, seed)
+    dr.backward(surrogate)
+    grad = {lat.key: np.array(dr.grad(opt[lat.key]), np.float64) for lat in latents}
+    opt.step()
+    for lat in latents:
+        opt[lat.key] = lat.project(opt[lat.key])
+    return float(np.array(loss).ravel()[0]), grad
+
+
+def _plateau(losses, window):
+    """Whether the loss has stopped falling beyond its noise: the mean of the last
+    ``window`` losses is not below that of the ``window`` before by PLATEAU_SIGMAS
+    standard errors of their difference."""
+    if len(losses) < 2 * window:
+        return False
+    a, b = np.asarray(losses[-2 * window:-window]), np.asarray(losses[-window:])
+    se = np.sqrt(a.var(ddof=1) / window + b.var(ddof=1) / window)
+    return a.mean() - b.mean() < PLATEAU_SIGMAS * se
+
+
+def _log_grid(prob):
+    """The global stage's starts: each scalar log parameter (the exponent, the density)
+    at its start value times GLOBAL_STEP ** k, as a grid over all of them (at most
+    GLOBAL_STARTS points: fewer steps each where several are fitted)."""
+    import itertools
+    logs = [lat for lat in prob.latents if lat.kind == 'log' and np.asarray(lat.init).size == 1]
+    if not logs:
+        return logs, []
+    half = 2
+    while (2 * half + 1) ** len(logs) > GLOBAL_STARTS and half > 1:
+        half -= 1
+    steps = [k * np.log(GLOBAL_STEP) * (2 / half) ** 0.5 for k in range(-half, half + 1)]
+    grid = list(itertools.product(steps, repeat=len(logs)))
+    if len(grid) > GLOBAL_STARTS:  # keep the start and an even spread of the rest
+        keep = np.linspace(0, len(grid) - 1, GLOBAL_STARTS).round().astype(int)
+        grid = [grid[i] for i in keep]
+    return logs, grid
+
+
+class GlobalStage:
+    """What the coarse multi-start found: per start (``starts``), its log parameters'
+    start values (latent), the latents it ended at, its loss there and its gap to the
+    best's; the best start; ``rivals``: {log parameter name: [start index]} for the starts
+    that ended further than a factor GLOBAL_DISTINCT away from the best in it, at a loss
+    within noise of the best's (``confirm_rivals`` keeps those that hold at full
+    resolution against the fit)."""
+
+    def __init__(self, names, starts, best, rivals, seconds, factor):
+        self.names, self.starts, self.best = names, starts, best
+        self.rivals, self.seconds, self.factor = rivals, seconds, factor
+
+    def rival_values(self, name, key):
+        """The values (not latents) of parameter ``name`` (scene key ``key``) at its rivals."""
+        return sorted(float(np.exp(np.asarray(self.starts[g]['values'][key]).ravel()[0]))
+                      for g in self.rivals.get(name, []))
+
+
+def confirm_rivals(prob, stage, fitted, spp, seed):
+    """Keep the rivals whose ends, at full resolution, fit the target within
+    GLOBAL_SIGMAS standard errors of the fitted latents (common random numbers)."""
+    at = {k: np.array(v, np.float64) for k, v in fitted.items()}
+    kept = {}
+    for name, starts in stage.rivals.items():
+        for g in starts:
+            gap, se = _paired_loss_gap(prob, at, stage.starts[g]['values'], spp, seed)
+            if gap <= GLOBAL_SIGMAS * se:
+                kept.setdefault(name, []).append(g)
+    stage.rivals = kept
+    prob.apply(fitted)
+
+
+def global_stage(prob, lr, seed):
+    """Multi-start on a log scale, at low resolution and spp: from every point of
+    _log_grid, GLOBAL_ITERS Adam steps of all the parameters (the others from their
+    start values); returns the latents of the start that ended lowest, and a
+    GlobalStage saying what each start found."""
     t0 = time.perf_counter()
-    for it in range(iters):
-        try:
-            frac = it / max(iters - 1, 1)
-            scale = FINAL_LR + (1 - FINAL_LR) * 0.5 * (1 + np.cos(np.pi * frac))
-            opt.set_learning_rate({k: v * scale for k, v in base_lr.items()})
-            prob.apply(opt)
-            loss = prob.loss(spp, seed + 1 + it)
-            dr.backward(loss)
-            opt.step()
+    logs, grid = _log_grid(prob)
+    latents = prob.latents
+    base = {lat.key: np.array(lat.init) for lat in latents}
+    if not grid:
+        return base, None
+    f = prob.coarse_factor()
+    spp = GLOBAL_SPP if f > 1 else 1
+    prob.set_resolution(f)
+    starts = []
+    try:
+        for g, offsets in enumerate(grid):
+            start = dict(base)
+            for lat, off in zip(logs, offsets):
+                start[lat.key] = np.array(lat.init) + off
+            opt = _adam(prob, lr, start)
             for lat in latents:
-                opt[lat.key] = lat.project(opt[lat.key])
-            value = float(np.array(loss).ravel()[0])
+                opt.set_learning_rate({lat.key: lr * LR_SCALE[lat.kind] * GLOBAL_LR})
+            losses = [_step(prob, opt, latents, spp, seed + 7 + 131 * g + it)[0]
+                      for it in range(GLOBAL_ITERS)]
+            starts.append(dict(values={lat.key: np.array(opt[lat.key]) for lat in latents},
+                               start=[float(np.asarray(start[lat.key]).ravel()[0])
+                                      for lat in logs], steps=losses))
+        # the ends compared with common random numbers: the short fits' own losses are
+        # too noisy to tell the starts apart
+        TIMINGS['stage_steps'] = time.perf_counter() - t0
+        losses = np.array([[_primal_loss(prob, s['values'], GLOBAL_CHECK_SPP,
+                                         seed + 3 + 57 * r) for r in range(GLOBAL_CHECKS)]
+                           for s in starts])
+    finally:
+        prob.set_resolution(1)
+    best = int(np.argmin(losses.mean(axis=1)))
+    b = starts[best]
+    rivals = {}
+    for g, other in enumerate(starts):
+        other['loss'] = float(losses[g].mean())
+        gap = losses[g] - losses[best]
+        other['gap'] = (float(gap.mean()), float(gap.std(ddof=1) / np.sqrt(gap.size)))
+        if g == best or gap.mean() > GLOBAL_SIGMAS * other['gap'][1]:
+            continue
+        for lat in logs:
+            mine = float(np.asarray(b['values'][lat.key]).ravel()[0])
+            theirs = float(np.asarray(other['values'][lat.key]).ravel()[0])
+            if abs(theirs - mine) > np.log(GLOBAL_DISTINCT):
+                rivals.setdefault(lat.name, []).append(g)
+    stage = GlobalStage([lat.name for lat in logs], starts, best, rivals,
+                        time.perf_counter() - t0, f)
+    return b['values'], stage
+
+
+def _local_stage(prob, start, iters, base_lr, spp, seed, stop, bar, top=1.0):
+    """Adam from ``start`` for at most ``iters`` iterations: the learning rate (``top``
+    times ``base_lr``) falls along a cosine to FINAL_LR over ``iters``; once the loss
+    stops falling beyond its noise (_plateau) the run goes straight to its tail, where
+    the rate falls to FINAL_LR, the last AVERAGE_TAIL of the iterations at most.
+    Returns its losses, the tail's iterates and gradients, the last iterate, where the
+    plateau was found, and whether it was interrupted."""
+    latents = prob.latents
+    opt = _adam(prob, 1.0, start)
+    losses, tail, grads = [], [], []
+    tail_from, end = max(int(iters * (1 - AVERAGE_TAIL)), 0), iters
+    window = max(PLATEAU_WINDOW, iters // 12)
+    plateau_at, interrupted = None, False
+    recent = {k: np.array(v) for k, v in start.items()}
+
+    def cosine(i, hi):
+        return FINAL_LR + (hi - FINAL_LR) * 0.5 * (1 + np.cos(np.pi * i / max(iters - 1, 1)))
+
+    it = 0
+    while it < end and not interrupted:
+        try:
+            if it < tail_from:
+                scale = cosine(it, top)
+            else:  # the tail: from where the schedule stood down to FINAL_LR
+                frac = (it - tail_from) / max(end - tail_from - 1, 1)
+                scale = FINAL_LR + (cosine(tail_from, top) - FINAL_LR) * 0.5 * (
+                    1 + np.cos(np.pi * frac))
+            opt.set_learning_rate({k: v * scale for k, v in base_lr.items()})
+            value, grad = _step(prob, opt, latents, spp, seed + it)
             snapshot = {lat.key: np.array(opt[lat.key]) for lat in latents}
         except KeyboardInterrupt:
             interrupted = True
@@ -310,6 +504,13 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
         recent = snapshot
         if it >= tail_from:
             tail.append(snapshot)
+            grads.append(grad)
+        elif (it + 1) % window == 0 and _plateau(losses, window):
+            # the loss no longer falls: average from here, over a quarter of the iterations
+            plateau_at = it + 1
+            tail_from = it + 1
+            end = min(iters, tail_from + max(window, iters - int(iters * (1 - AVERAGE_TAIL))))
+        it += 1
         if bar:
             try:
                 bar.label = f'fit loss {losses[-1]:.4g}'
@@ -317,63 +518,343 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
             except KeyboardInterrupt:
                 interrupted = True
                 break
+    return dict(losses=losses, tail=tail, grads=grads, recent=recent, plateau_at=plateau_at,
+                interrupted=interrupted, window=window, tail_from=tail_from)
+
+
+def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=True,
+              stop=None, report=False, global_search=True, polish=True):
+    """Fit fakefur parameters ``names`` of loaded scene(s) to linear RGB image(s).
+
+    ``scene`` and ``target`` may be lists (one per view). Two stages:
+
+    - global (``global_search``, where a scalar log parameter such as the exponent or
+      the density is fitted): short fits from a grid of its values on a log scale, at
+      low resolution and spp (global_stage); the best start goes on;
+    - local: Adam, with a learning rate per kind of parameter (LR_SCALE) falling along
+      a cosine to FINAL_LR of itself over ``iters`` iterations; once the loss stops
+      falling beyond its noise (_plateau), the fit goes straight to its tail, where the
+      rate falls to FINAL_LR. The result is the mean of the tail's iterates (Polyak
+      averaging), the last AVERAGE_TAIL of the iterations at most;
+    - the polish (``polish``): a Gauss-Newton step from that mean (polish_step).
+
+    ``stop()``, if given, is asked after an exception (e.g. the render cancelled by
+    Ctrl-C): if it says so, the fit ends early with the best parameters so far
+    (``result.interrupted``). ``report``: measure what the target constrains at the
+    fitted values (``result.after``; 'both' also before, at the start values).
+    """
+    import drjit as dr
+    check_ad_variant()
+    if iters < 1 or spp < 1:
+        raise FitError(f'iters and spp must be >= 1, got {iters} and {spp}')
+    scenes = _as_list(scene)
+    targets = [np.asarray(t, np.float64) for t in _as_list(target)]
+    if len(scenes) != len(targets):
+        raise FitError(f'{len(scenes)} scenes but {len(targets)} targets')
+    prob = _Problem(scenes, targets, names)
+    latents = prob.latents
+    base_lr = {lat.key: lr * LR_SCALE[lat.kind] for lat in latents}
+    tail_len = max(iters - max(int(iters * (1 - AVERAGE_TAIL)), 0), 1)
+
+    prob.apply({lat.key: lat.init for lat in latents})
+    before = (identifiability(prob, spp, seed, tail_len) if report == 'both' else None)
+    start_img = prob.image(0, spp * 4, seed)
+    t0 = time.perf_counter()
+    stage = None
+    start = {lat.key: np.array(lat.init) for lat in latents}
+    interrupted = False
+    try:
+        if global_search:
+            start, stage = global_stage(prob, lr, seed + 10 ** 5)
+    except KeyboardInterrupt:
+        interrupted = True
+    except Exception:
+        if stop is None or not stop():
+            raise
+        interrupted = True
+    bar = Progress(iters, 'fit') if progress else None
+    losses, rounds, polished, done = [], 0, None, 0
+    while True:
+        run = _local_stage(prob, start, iters - done, base_lr, spp, seed + 1 + done, stop,
+                           bar, top=1.0 if rounds == 0 else ROUND_LR)
+        losses += run['losses']
+        done += len(run['losses'])
+        interrupted = interrupted or run['interrupted']
+        tail, grads = run['tail'], run['grads']
+        if interrupted or not tail:
+            tail, grads = [run['recent']], []  # the parameters of the last finished iteration
+        # the mean as first + mean offset: values that did not move stay exactly as they were
+        mean = {lat.key: type(lat.init)(tail[0][lat.key] + np.mean(
+            [t[lat.key] - tail[0][lat.key] for t in tail], axis=0)) for lat in latents}
+        if interrupted or not polish or not losses:
+            break
+        try:
+            mean, polished = polish_step(prob, mean, tail, grads, spp,
+                                         seed + 2 * 10 ** 5 + 7 * rounds)
+        except KeyboardInterrupt:
+            interrupted = True
+        except Exception:
+            if stop is None or not stop():
+                raise
+            interrupted = True
+        rounds += 1
+        # the step went further than its noise: the fit was still on its way; go on
+        # from where it stepped to, while iterations are left
+        if (interrupted or not polished.kept or polished.moved <= POLISH_CONVERGED
+                or iters - done < 2 * PLATEAU_WINDOW or rounds >= MAX_ROUNDS):
+            break
+        start = {k: np.array(v) for k, v in mean.items()}
+    if bar and done < iters and not interrupted:
+        bar.step(iters - done)
     seconds = time.perf_counter() - t0
     if not losses:
         raise FitError('the fit was interrupted before its first iteration; nothing to write')
-    if interrupted or not tail:
-        tail = [recent]  # the parameters of the last finished iteration
-    # the mean as first + mean offset: values that did not move stay exactly as they were
-    mean = {lat.key: type(opt[lat.key])(tail[0][lat.key] + np.mean(
-        [t[lat.key] - tail[0][lat.key] for t in tail], axis=0)) for lat in latents}
+    plateau_at = run['plateau_at']
+    window = run['window']
+    tail_from = run['tail_from']
+    if polished is not None:
+        seconds -= polished.curvature_seconds
+    TIMINGS['loop'] = time.perf_counter() - t0 - (stage.seconds if stage else 0)
+    if stage is not None and stage.rivals and not interrupted:
+        t2 = time.perf_counter()
+        confirm_rivals(prob, stage, mean, spp * 2, seed + 3 * 10 ** 5)
+        TIMINGS['rivals'] = time.perf_counter() - t2
     prob.apply(mean)
     values = {lat.key: np.array(lat.to_param(mean[lat.key])) for lat in latents}
-    after = (identifiability(prob, spp, seed + 2, averaged) if report and not interrupted
-             else None)
+    t1 = time.perf_counter()
+    after = (identifiability(prob, spp, seed + 2, len(tail), tail=tail, grads=grads,
+                             stage=stage, polished=polished)
+             if report and not interrupted else None)
+    report_seconds = time.perf_counter() - t1 + (polished.curvature_seconds if polished else 0)
     fit_img = prob.image(0, spp * 4, seed + 10 ** 6)
     result = FitResult(values, losses, seconds, start_img, fit_img, targets[0], None,
                        [(lat.name, lat.key) for lat in latents])
     result.interrupted = interrupted
     result.before, result.after = before, after
+    result.stage, result.report_seconds = stage, report_seconds
+    result.polished = polished
+    # still falling: the last two windows of the main phase differ beyond their noise
+    result.converged = (polished.moved <= POLISH_CONVERGED if polished is not None and
+                        polished.kept else plateau_at is not None or (
+                            len(losses) >= 2 * window and _plateau(losses[:tail_from] or losses,
+                                                                   window)))
+    result.plateau_at, result.rounds = plateau_at, rounds
+    dr.eval()
     return result
+
+
+# -- the polish: Gauss-Newton steps from the averaged tail ------------------------------
+
+# In a flat valley (a colour trading off against ks and the exponent) Adam creeps, and
+# its noisy loss stops falling long before it arrives. The polish takes the Gauss-Newton
+# step theta - H^-1 g from the tail's mean: g is the tail's mean gradient, each moved to
+# the mean by H as the quadratic model says (POLISH_RENDERS fresh ones where there is no
+# tail). Steps are clipped to TRUST (latent units) per component, and the step is kept
+# only where its loss is not worse than the mean's by POLISH_SIGMAS standard errors
+# (common random numbers, POLISH_CHECKS renders at 2x the spp).
+POLISH_RENDERS = 8
+POLISH_CHECKS = 3
+# a kept step that moved a parameter by more than POLISH_CONVERGED standard deviations of
+# its noise says the fit was still on its way: Adam goes on from there (its learning
+# rate from ROUND_LR of the first's), MAX_ROUNDS runs at most, within --iters
+POLISH_CONVERGED = 3.0
+ROUND_LR = 0.5
+MAX_ROUNDS = 3
+POLISH_SIGMAS = 2.0
+TRUST = {'log': np.log(2.0), 'unit': 0.25, 'free': 0.5}
+
+
+class Polished:
+    """What the polish measured at the fitted values: the curvature (``jac_a``,
+    ``jac_b``: two independent weighted Jacobians; ``hess``), the gradient samples
+    moved there (``grads``: (n, k) along the report's directions), whether its steps
+    were kept (``kept``), and its time (``seconds``, ``curvature_seconds`` of it for
+    the Jacobians, which the report reuses)."""
+
+    def __init__(self, dirs, jac_a, jac_b, hess, grads, kept, seconds, curvature_seconds):
+        self.dirs, self.jac_a, self.jac_b, self.hess = dirs, jac_a, jac_b, hess
+        self.grads, self.kept = grads, kept
+        self.seconds, self.curvature_seconds = seconds, curvature_seconds
+
+
+def _to_dr(lat, x):
+    """A latent's value (numpy) as its Dr.Jit type."""
+    return type(lat.init)(np.asarray(x, np.float32))
+
+
+def _as_dirs(values, dirs, latents):
+    """A {key: latent array} as its components along ``dirs``."""
+    return np.array([_along(values[latents[i].key], c) for _, i, c in dirs])
+
+
+def _gradient_samples(prob, at, dirs, spp, seed, n):
+    """``n`` decorrelated gradients of the loss at latents ``at`` along ``dirs``."""
+    import drjit as dr
+    latents = prob.latents
+    out = []
+    for r in range(n):
+        values = {lat.key: _to_dr(lat, at[lat.key]) for lat in latents}
+        for x in values.values():
+            dr.enable_grad(x)
+        prob.apply(values)
+        _, surrogate = prob.decorrelated(spp, seed + 1009 * (r + 1))
+        dr.backward(surrogate)
+        out.append([_along(dr.grad(values[latents[i].key]), c) for _, i, c in dirs])
+    return np.array(out)
+
+
+def _newton_step(prob, at, dirs, hess, g):
+    """``at`` moved by the Gauss-Newton step -H^-1 g over the directions that are one
+    component each (a bitmap's 'all values' direction stays), clipped and projected."""
+    latents = prob.latents
+    idx = [j for j, (_, _, c) in enumerate(dirs) if c is not None]
+    out = {k: np.array(v, np.float64) for k, v in at.items()}
+    if not idx:
+        return out
+    h = hess[np.ix_(idx, idx)]
+    step = -np.linalg.pinv(h, rcond=1e-6) @ g[idx]
+    for j, d in zip(idx, step):
+        _, i, c = dirs[j]
+        lat = latents[i]
+        lim = TRUST[lat.kind]
+        flat = out[lat.key].reshape(-1)
+        flat[c] += float(np.clip(d, -lim, lim))
+        out[lat.key] = flat.reshape(out[lat.key].shape)
+    for lat in latents:
+        out[lat.key] = np.array(lat.project(_to_dr(lat, out[lat.key])))
+    return out
+
+
+def _primal_loss(prob, at, spp, seed):
+    """The loss at latents ``at`` (key -> numpy) from one render per view, no AD."""
+    import drjit as dr
+    import mitsuba as mi
+    prob.apply({lat.key: _to_dr(lat, at[lat.key]) for lat in prob.latents})
+    total = 0.0
+    with dr.suspend_grad():
+        for v, (scene, params, target) in enumerate(prob.views):
+            img = mi.render(scene, params, seed=seed + 7919 * v, spp=spp)
+            total += float(np.array(loss_fn(img, target)).ravel()[0])
+    return total / len(prob.views)
+
+
+def _paired_loss_gap(prob, a, b, spp, seed):
+    """(mean, standard error) of loss(b) - loss(a), rendered with common random numbers."""
+    gaps = np.array([_primal_loss(prob, b, spp, seed + 17 * r)
+                     - _primal_loss(prob, a, spp, seed + 17 * r) for r in range(POLISH_CHECKS)])
+    return gaps.mean(), gaps.std(ddof=1) / np.sqrt(len(gaps))
+
+
+def polish_step(prob, mean, tail, grads, spp, seed):
+    """A Gauss-Newton step from the tail's mean (see TRUST and POLISH_*). Returns the
+    latents (key -> Dr.Jit array) and a Polished."""
+    t0 = time.perf_counter()
+    latents = prob.latents
+    dirs = _directions(latents)
+    at = {k: np.array(v, np.float64) for k, v in mean.items()}
+    jac_a = _jacobians(prob, mean, dirs, spp, seed)
+    TIMINGS['jacobian_a'] = time.perf_counter() - t0
+    jac_b = _jacobians(prob, mean, dirs, spp, seed + 5003)
+    hess = _gauss_newton(jac_a, jac_b)
+    t_curv = time.perf_counter() - t0
+    TIMINGS['jacobians'] = t_curv
+    x0 = _as_dirs(at, dirs, latents)
+    if len(grads) > 2:  # the tail's gradients, each moved to the mean by the quadratic model
+        samples = np.array([_as_dirs(g, dirs, latents) - hess @ (_as_dirs(t, dirs, latents) - x0)
+                            for g, t in zip(grads, tail)])
+    else:
+        samples = _gradient_samples(prob, at, dirs, spp, seed + 77, POLISH_RENDERS)
+    step = _newton_step(prob, at, dirs, hess, samples.mean(axis=0))
+    t1 = time.perf_counter()
+    gap, se = _paired_loss_gap(prob, at, step, spp * 2, seed + 991)
+    TIMINGS['polish_check'] = time.perf_counter() - t1
+    kept = bool(gap <= POLISH_SIGMAS * se)
+    result = step if kept else at
+    out = {lat.key: _to_dr(lat, result[lat.key]) for lat in latents}
+    prob.apply(out)
+    pol = Polished(dirs, jac_a, jac_b, hess, samples, kept, time.perf_counter() - t0, t_curv)
+    # how far the step went, in standard deviations of its own noise, per direction
+    hinv = np.linalg.pinv(hess, rcond=1e-6)
+    sd = np.sqrt(np.maximum(np.diag(hinv @ np.atleast_2d(np.cov(samples.T)) @ hinv), 0)
+                 / max(len(samples), 1))
+    moved = np.abs(_as_dirs(step, dirs, latents) - x0) / np.maximum(sd, 1e-30)
+    pol.moved_by = {label: float(m) for (label, _, c), m in zip(dirs, moved) if c is not None}
+    pol.moved = max(pol.moved_by.values(), default=0.0)
+    pol.points = dict(mean=x0, step=_as_dirs(step, dirs, latents), gap=(gap, se))
+    return out, pol
 
 
 # -- what the image constrains -----------------------------------------------------
 
-# A parameter whose 3-sigma uncertainty after the fit would exceed this (relative for a
-# log parameter, absolute otherwise) is weakly constrained; parameters trade off along
-# a direction where the normalised Gauss-Newton curvature falls below 1 - TRADE_OFF
-# (for two, a correlation of their curvatures beyond TRADE_OFF).
+# A parameter whose 3-sigma uncertainty after the fit would exceed WEAK (relative for a
+# log parameter, absolute otherwise) is weakly constrained; beyond UNDETERMINED the
+# local curvature cannot say, and the report gives no number. Parameters trade off
+# along a direction where the normalised Gauss-Newton curvature falls below
+# 1 - TRADE_OFF (for two, a correlation of their curvatures beyond TRADE_OFF).
 WEAK = {'log': 0.10, 'unit': 0.03, 'free': 0.05}
+UNDETERMINED = {'log': np.log(2.0), 'unit': 0.5, 'free': 1.0}
 TRADE_OFF = 0.95
 GRADIENT_RENDERS = 8
 MAX_COMPONENTS = 3  # a parameter with more values (a bitmap) is probed as a whole
+BATCHES = 4         # batch means of the tail's iterates
+BOUND_TOL = 1e-4    # a value this near an end of its range is on it
+BOUND_CORRELATION = 0.2
+ALBEDO_MARGIN = 0.02  # a hair albedo this near 1 is on the model's clip
+BLOCK = 4           # pixels per side of the blocks whose residuals are summed
 
 
 class Report:
     """What the target image(s) constrain, near the parameters it was measured at.
 
     ``sigma``: {label: standard deviation of the fitted value (relative for log
-    parameters, absolute otherwise) from the gradient's Monte Carlo noise at the fit's
-    spp, averaged over the ``averaged`` iterations that make the result}, with every
-    other parameter free to compensate; ``trade_offs``: [(parameter names, eigenvalue)]
-    for the groups of parameters that trade off (the normalised curvature nearly
-    vanishes along a combination of them) and leave one of them weakly constrained;
-    ``weak``: labels whose 3 sigma exceed WEAK.
+    parameters, absolute otherwise)}, the sum of three variances:
+
+    - ``optimiser``: the spread of the averaged iterates: the larger of Polyak's
+      H^-1 G H^-1 / n (G: the covariance of the tail's gradients) and the batch means of
+      the tail's iterates (which see their correlation and any drift);
+    - ``target``: the target's own noise and what the model cannot match, from the
+      residuals of two independent renders at the fit (a sandwich estimate);
+    - every other parameter free to compensate (the inverse of the full curvature).
+
+    ``undetermined``: {label: why} for the directions the local curvature cannot
+    measure (3 sigma beyond UNDETERMINED, or another minimum of the global stage that
+    fits within noise); ``trade_offs``: [(parameter names, eigenvalue)] for the groups
+    of parameters that trade off and leave one of them weakly constrained; ``weak``:
+    labels whose 3 sigma exceed WEAK.
     """
 
-    def __init__(self, sigma, trade_offs, weak, kinds, averaged):
+    def __init__(self, sigma, trade_offs, weak, kinds, averaged, parts=None,
+                 undetermined=None):
         self.sigma, self.trade_offs, self.weak = sigma, trade_offs, weak
         self.kinds, self.averaged = kinds, averaged
+        self.parts = parts or {}
+        self.undetermined = undetermined or {}
 
     def _fmt(self, label, x):
         if self.kinds[label] == 'log':
             return f'{100 * x:.3g} %'
         return f'{x:.3g}'
 
+    def interval(self, label, value):
+        """The 3-sigma interval (lo, hi) of a fitted ``value`` (a parameter's value, not
+        its latent), or None where the target does not determine it."""
+        if label in self.undetermined:
+            return None
+        d = 3 * self.sigma[label]
+        if self.kinds[label] == 'log':
+            return value * np.exp(-d), value * np.exp(d)
+        return value - d, value + d
+
     def lines(self):
-        return [f'{label}: +-{self._fmt(label, 3 * s)} (3 sigma)'
-                + ('  <- weakly constrained' if label in self.weak else '')
-                for label, s in self.sigma.items()]
+        out = []
+        for label, s in self.sigma.items():
+            if label in self.undetermined:
+                out.append(f'{label}: not determined by the target '
+                           f'({self.undetermined[label]})')
+                continue
+            out.append(f'{label}: +-{self._fmt(label, 3 * s)} (3 sigma)'
+                       + ('  <- weakly constrained' if label in self.weak else ''))
+        return out
 
     def warnings(self):
         w = [' and '.join(f'"{n}"' for n in names) + f' trade off (curvature {lam:.2g} of '
@@ -382,7 +863,9 @@ class Report:
         w += [f'"{label}" is weakly constrained by the target: +-'
               f'{self._fmt(label, 3 * self.sigma[label])} (3 sigma) after averaging '
               f'{self.averaged} iterations; more views, lights or spp would pin it down'
-              for label in self.weak]
+              for label in self.weak if label not in self.undetermined]
+        w += [f'"{label}" is not determined by the target ({why}); more views or lights '
+              'would pin it down' for label, why in self.undetermined.items()]
         return w
 
 
@@ -398,6 +881,12 @@ def _directions(latents):
         else:
             out.append((f'{lat.name} (all {n} values)', i, None))
     return out
+
+
+def _along(values, c):
+    """A direction's component of a latent-sized array (c None: the sum of all)."""
+    a = np.asarray(values, np.float64).ravel()
+    return a.sum() if c is None else a[c]
 
 
 def _current_latents(prob):
@@ -424,7 +913,7 @@ def _jacobians(prob, current, dirs, spp, seed):
             u = values[latents[i].key]
             dr.enable_grad(u)
             for lat in latents:
-                params[lat.key] = lat.to_param(values[lat.key])
+                params[prob.keys[v][lat.key]] = lat.to_param(values[lat.key])
             params.update()
             n = np.asarray(latents[i].init).size
             d = np.ones(n, np.float32) if c is None else np.eye(n, dtype=np.float32)[c]
@@ -439,56 +928,156 @@ def _jacobians(prob, current, dirs, spp, seed):
     return jac
 
 
-def _gauss_newton(jac):
-    """The Gauss-Newton curvature of the (view-averaged) loss from weighted Jacobians."""
-    k = len(jac)
+def _gauss_newton(jac_a, jac_b=None):
+    """The Gauss-Newton curvature of the (view-averaged) loss from weighted Jacobians;
+    with two independent estimates of them, from their product (unbiased: the noise of
+    one Jacobian does not square into it)."""
+    jac_b = jac_a if jac_b is None else jac_b
+    k = len(jac_a)
     hess = np.zeros((k, k))
     for a in range(k):
         for b in range(a, k):
-            hess[a, b] = hess[b, a] = np.mean([2.0 * np.mean(ja * jb)
-                                               for ja, jb in zip(jac[a], jac[b])])
+            hess[a, b] = hess[b, a] = np.mean([
+                np.mean(ja * jb) + np.mean(jb_ * ja_)
+                for ja, jb, ja_, jb_ in zip(jac_a[a], jac_b[b], jac_a[b], jac_b[a])])
     return hess
 
 
-def identifiability(prob, spp, seed, averaged=None):
-    """What the target constrains at the current parameters.
+def _block_sums(x, block):
+    """Sum an (H, W, ...) array over block x block tiles (edges cropped)."""
+    h, w = (x.shape[0] // block) * block, (x.shape[1] // block) * block
+    x = x[:h, :w]
+    return x.reshape(h // block, block, w // block, block, *x.shape[2:]).sum(axis=(1, 3))
 
-    H: the Gauss-Newton curvature of the loss (the renders' Jacobians by forward-mode
-    AD at 4x the spp); G: the covariance of the loss's gradient at the fit's spp
-    (GRADIENT_RENDERS backward passes). A fit that averages ``averaged`` iterates near
-    the optimum has covariance H^-1 G H^-1 / averaged (H regularised, so that a
-    direction the target does not see comes out unbounded, not zero).
+
+def _target_gradient_cov(prob, jac, spp, seed):
+    """The covariance of the loss's gradient that the target's noise and the model's
+    misfit cause, from the residuals of two independent renders a, b at the current
+    parameters: per block of BLOCK x BLOCK pixels, s = sum w J r; cov = (2/N)^2 sum over
+    blocks of s_a s_b^T (symmetrised, its negative part dropped). The product of the two
+    renders' residuals cancels their own noise and keeps the target's and the misfit."""
+    k = len(jac)
+    cov = np.zeros((k, k))
+    for v, (scene, params, target) in enumerate(prob.views):
+        t = np.array(target, np.float64)
+        sw = 1.0 / np.sqrt(t * t + REL_EPS)  # jac carries the other sqrt(w)
+        ra = (prob.image(v, spp, seed + 31 * v + 1) - t[..., :3]) * sw[..., :3]
+        rb = (prob.image(v, spp, seed + 31 * v + 2) - t[..., :3]) * sw[..., :3]
+        n = t[..., :3].size
+        sa = np.stack([_block_sums(jac[j][v][..., :3] * ra, BLOCK).sum(-1) for j in range(k)])
+        sb = np.stack([_block_sums(jac[j][v][..., :3] * rb, BLOCK).sum(-1) for j in range(k)])
+        sa, sb = sa.reshape(k, -1), sb.reshape(k, -1)
+        c = (sa @ sb.T + sb @ sa.T) / 2 * (2.0 / n) ** 2
+        cov += c / len(prob.views) ** 2
+    w, vecs = np.linalg.eigh(cov)
+    return (vecs * np.maximum(w, 0)) @ vecs.T
+
+
+def _batch_means_cov(tail, dirs, latents):
+    """The covariance of the tail's mean from BATCHES batch means of its iterates."""
+    x = np.array([[_along(t[latents[i].key], c) for _, i, c in dirs] for t in tail])
+    nb = min(BATCHES, len(x) // 2)
+    if nb < 2:
+        return None
+    means = np.array([b.mean(axis=0) for b in np.array_split(x, nb)])
+    return np.atleast_2d(np.cov(means.T)) / nb
+
+
+def _clipped_albedo(prob, dirs):
+    """{label: why} for the fitted parameters of a coat whose hair albedo
+    (kd C_h + ks C_p) (rho_r + rho_t) / 2 reaches 1 - ALBEDO_MARGIN in a channel (the
+    constants of the first view's fakefur BSDFs): the multiple-scattering chain clips it
+    there (docs/MODEL.md), so the loss has a kink and the image barely responds to that
+    channel's colour; no local curvature says where such a coat lies."""
+    params = prob.views[0][1]
+    out = {}
+
+    def const(prefix, name, default):
+        key = f'{prefix}.{name}.value'
+        if key not in params.keys():
+            return None if f'{prefix}.{name}.data' in params.keys() else default
+        v = np.asarray(params[key], np.float64).ravel()
+        return np.repeat(v, 3) if v.size == 1 else v[:3]
+
+    for prefix in fakefur_prefixes(params):
+        got = [const(prefix, n, d) for n, d in (('hair_color', None), ('kd', 0.5),
+                                                 ('ks', 0.5), ('specular_color', 1.0),
+                                                 ('reflect', 1.0), ('transmit', 1.0))]
+        if any(g is None for g in got):
+            continue  # a texture: no one albedo to check
+        c, kd, ks, cp, rr, rt = got
+        albedo = (c * kd + cp * ks) * 0.5 * (rr + rt)
+        for ch in np.nonzero(albedo >= 1.0 - ALBEDO_MARGIN)[0]:
+            why = (f'the hair\'s albedo kd C_h + ks C_p reaches 1 in {"rgb"[ch]} '
+                   f'({albedo[ch]:.2f}), where the model clips it')
+            for label, i, c_ in dirs:
+                name = prob.latents[i].name
+                grey = np.asarray(prob.latents[i].init).size == 1
+                if (name == 'hair_color' and c_ == ch) or name in ('kd', 'ks') or (
+                        name == 'specular_color' and (grey or c_ == ch)):
+                    out.setdefault(label, why)
+    return out
+
+
+def identifiability(prob, spp, seed, averaged=None, tail=None, grads=None, stage=None,
+                    polished=None):
+    """What the target constrains at the current parameters (a Report).
+
+    H: the Gauss-Newton curvature of the loss, from two independent forward-mode
+    Jacobians of the render at the fit's spp. G: the covariance of the loss's gradient
+    at the fit's spp, from the tail's gradients ``grads`` where the fit gives them (no
+    renders), else from GRADIENT_RENDERS backward passes. ``tail``: the iterates that
+    were averaged (their batch means). ``stage``: the global stage, whose rival minima
+    make a parameter undetermined. The target's noise and the misfit come from two
+    renders at 4x the spp (_target_gradient_cov).
     """
     import drjit as dr
     latents = prob.latents
     averaged = averaged or 1
     current = _current_latents(prob)
     dirs = _directions(latents)
-
-    def along(values, i, c):  # a direction's component of a latent-sized array
-        a = np.asarray(values, np.float64).ravel()
-        return a.sum() if c is None else a[c]
-
-    jac = _jacobians(prob, current, dirs, spp * 4, seed)
-    hess = _gauss_newton(jac)
     k = len(dirs)
-    # the gradient's noise at the fit's spp
-    grads = []
-    for r in range(GRADIENT_RENDERS):
-        values = {key: type(x)(x) for key, x in current.items()}
-        for x in values.values():
-            dr.enable_grad(x)
-        prob.apply(values)
-        loss = prob.loss(spp, seed + 1009 * (r + 1))
-        dr.backward(loss)
-        grads.append([along(dr.grad(values[latents[i].key]), i, c) for _, i, c in dirs])
-    prob.apply(current)
-    gcov = np.atleast_2d(np.cov(np.array(grads).T))
+    if polished is not None:  # its curvature, and its gradients moved to the fit
+        jac_a, jac_b, hess = polished.jac_a, polished.jac_b, polished.hess
+    else:
+        jac_a = _jacobians(prob, current, dirs, spp, seed)
+        jac_b = _jacobians(prob, current, dirs, spp, seed + 5003)
+        hess = _gauss_newton(jac_a, jac_b)
+    if polished is not None:
+        g = polished.grads
+        averaged = len(g)
+    elif grads and len(grads) > 2:
+        g = np.array([[_along(gr[latents[i].key], c) for _, i, c in dirs] for gr in grads])
+    else:  # the gradient's noise at the fit's spp, measured here
+        g = []
+        for r in range(GRADIENT_RENDERS):
+            values = {key: type(x)(x) for key, x in current.items()}
+            for x in values.values():
+                dr.enable_grad(x)
+            prob.apply(values)
+            _, surrogate = prob.decorrelated(spp, seed + 1009 * (r + 1))
+            dr.backward(surrogate)
+            g.append([_along(dr.grad(values[latents[i].key]), c) for _, i, c in dirs])
+        prob.apply(current)
+        g = np.array(g)
+    gcov = np.atleast_2d(np.cov(g.T))
     diag = np.maximum(np.diag(hess), 1e-30)
-    reg = hess + np.eye(k) * 1e-9 * diag.max()
-    hinv = np.linalg.inv(reg)
-    cov = hinv @ gcov @ hinv / averaged
-    sigma = {label: float(np.sqrt(max(cov[j, j], 0.0))) for j, (label, _, _) in enumerate(dirs)}
+    # H regularised, so that a direction the target does not see comes out unbounded
+    hinv = np.linalg.pinv(hess + np.eye(k) * 1e-9 * diag.max())
+    optimiser = np.diag(hinv @ gcov @ hinv) / averaged
+    if tail is not None and (polished is None or not polished.kept):
+        bm = _batch_means_cov(tail, dirs, latents)
+        if bm is not None:
+            optimiser = np.maximum(optimiser, np.diag(bm))
+    jac = [[(a + b) / 2 for a, b in zip(ja, jb)] for ja, jb in zip(jac_a, jac_b)]
+    t0 = time.perf_counter()
+    target = np.diag(hinv @ _target_gradient_cov(prob, jac, spp * 4, seed + 7) @ hinv)
+    TIMINGS['residuals'] = time.perf_counter() - t0
+    var = optimiser + np.maximum(target, 0)
+    sigma = {label: float(np.sqrt(max(var[j], 0.0))) for j, (label, _, _) in enumerate(dirs)}
+    parts = {label: dict(optimiser=float(np.sqrt(max(optimiser[j], 0))),
+                         target=float(np.sqrt(max(target[j], 0))))
+             for j, (label, _, _) in enumerate(dirs)}
     # trade-offs: directions along which the normalised curvature nearly vanishes (for
     # two parameters, an eigenvalue 1 - |correlation|); the parameters that make one up
     norm = hess / np.sqrt(np.outer(diag, diag))
@@ -506,10 +1095,53 @@ def identifiability(prob, spp, seed, averaged=None):
             groups.append((tuple(members), float(lam)))
     kinds = {label: latents[i].kind for label, i, _ in dirs}
     weak = [label for label in sigma if 3 * sigma[label] > WEAK[kinds[label]]]
+    undetermined = {}
+    for j, (label, i, _) in enumerate(dirs):
+        if not np.isfinite(sigma[label]) or 3 * sigma[label] > UNDETERMINED[kinds[label]]:
+            undetermined[label] = ('the loss is flat along it: 3 sigma would be '
+                                   + Report({}, [], [], kinds, 0)._fmt(label, 3 * sigma[label]))
+        elif stage is not None and stage.rivals.get(latents[i].name):
+            got = ', '.join(f'{x:.3g}' for x in
+                            stage.rival_values(latents[i].name, latents[i].key)[:3])
+            undetermined[label] = (f'the global stage found other minima, at {got}, that '
+                                   'fit within noise')
+    # a value on the end of its range (where the fit clamps it) has no symmetric
+    # interval, and the parameters that its clamp holds back with it have none either
+    cur = {lat.key: np.asarray(current[lat.key], np.float64).ravel() for lat in latents}
+    corr = hinv / np.sqrt(np.outer(np.maximum(np.diag(hinv), 1e-300),
+                                   np.maximum(np.diag(hinv), 1e-300)))
+    for j, (label, i, c) in enumerate(dirs):
+        lat = latents[i]
+        if c is None or lat.kind == 'log':
+            continue
+        x = cur[lat.key][c]
+        end = next((b for b in (lat.lo, lat.hi) if b is not None and abs(x - b) < BOUND_TOL),
+                   None)
+        if end is None:
+            continue
+        undetermined.setdefault(label, f'at the end of its range ({end:g})')
+        for m, (other, _, _) in enumerate(dirs):
+            if m != j and abs(corr[j, m]) > BOUND_CORRELATION:
+                undetermined.setdefault(other, f'it trades off with {label}, which is at '
+                                               f'the end of its range ({end:g})')
+    if polished is not None and polished.kept and polished.moved > POLISH_CONVERGED:
+        for label, m in polished.moved_by.items():
+            if m > POLISH_CONVERGED:
+                undetermined.setdefault(label, f'the fit was still moving: its last step '
+                                               f'moved it {m:.0f} sigma; give more --iters')
+    clipped = _clipped_albedo(prob, dirs)
+    for j, (label, _, _) in enumerate(dirs):
+        if label not in clipped:
+            continue
+        undetermined.setdefault(label, clipped[label])
+        for m, (other, _, _) in enumerate(dirs):  # and what trades off with it
+            if m != j and abs(corr[j, m]) > BOUND_CORRELATION:
+                undetermined.setdefault(other, f'it trades off with {label}: '
+                                               + clipped[label])
     # a trade-off matters where it leaves a parameter weakly constrained
     weak_names = {latents[i].name for label, i, _ in dirs if label in weak}
     groups = [g for g in groups if weak_names & set(g[0])]
-    return Report(sigma, groups, weak, kinds, averaged)
+    return Report(sigma, groups, weak, kinds, averaged, parts, undetermined)
 
 
 # -- writing the fitted scene ---------------------------------------------------
