@@ -462,6 +462,19 @@ def global_stage(prob, lr, seed):
     return b['values'], stage
 
 
+def _guarded(stop, fn, *args):
+    """(fn(*args), False), or (None, True) where it was interrupted: Ctrl-C, or an
+    exception (a render cancelled by Ctrl-C) after which ``stop()`` says to end."""
+    try:
+        return fn(*args), False
+    except KeyboardInterrupt:
+        return None, True
+    except Exception:
+        if stop is None or not stop():
+            raise
+        return None, True
+
+
 def _local_stage(prob, start, iters, base_lr, spp, seed, stop, bar, top=1.0):
     """Adam from ``start`` for at most ``iters`` iterations: the learning rate (``top``
     times ``base_lr``) falls along a cosine to FINAL_LR over ``iters``; once the loss
@@ -482,24 +495,18 @@ def _local_stage(prob, start, iters, base_lr, spp, seed, stop, bar, top=1.0):
 
     it = 0
     while it < end and not interrupted:
-        try:
-            if it < tail_from:
-                scale = cosine(it, top)
-            else:  # the tail: from where the schedule stood down to FINAL_LR
-                frac = (it - tail_from) / max(end - tail_from - 1, 1)
-                scale = FINAL_LR + (cosine(tail_from, top) - FINAL_LR) * 0.5 * (
-                    1 + np.cos(np.pi * frac))
-            opt.set_learning_rate({k: v * scale for k, v in base_lr.items()})
-            value, grad = _step(prob, opt, latents, spp, seed + it)
-            snapshot = {lat.key: np.array(opt[lat.key]) for lat in latents}
-        except KeyboardInterrupt:
-            interrupted = True
-        except Exception:
-            if stop is None or not stop():
-                raise
-            interrupted = True
+        if it < tail_from:
+            scale = cosine(it, top)
+        else:  # the tail: from where the schedule stood down to FINAL_LR
+            frac = (it - tail_from) / max(end - tail_from - 1, 1)
+            scale = FINAL_LR + (cosine(tail_from, top) - FINAL_LR) * 0.5 * (
+                1 + np.cos(np.pi * frac))
+        opt.set_learning_rate({k: v * scale for k, v in base_lr.items()})
+        got, interrupted = _guarded(stop, _step, prob, opt, latents, spp, seed + it)
         if interrupted:
             break
+        value, grad = got
+        snapshot = {lat.key: np.array(opt[lat.key]) for lat in latents}
         losses.append(value)
         recent = snapshot
         if it >= tail_from:
@@ -563,15 +570,10 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
     stage = None
     start = {lat.key: np.array(lat.init) for lat in latents}
     interrupted = False
-    try:
-        if global_search:
-            start, stage = global_stage(prob, lr, seed + 10 ** 5)
-    except KeyboardInterrupt:
-        interrupted = True
-    except Exception:
-        if stop is None or not stop():
-            raise
-        interrupted = True
+    if global_search:
+        got, interrupted = _guarded(stop, global_stage, prob, lr, seed + 10 ** 5)
+        if not interrupted:
+            start, stage = got
     bar = Progress(iters, 'fit') if progress else None
     losses, rounds, polished, done = [], 0, None, 0
     while True:
@@ -588,15 +590,10 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
             [t[lat.key] - tail[0][lat.key] for t in tail], axis=0)) for lat in latents}
         if interrupted or not polish or not losses:
             break
-        try:
-            mean, polished = polish_step(prob, mean, tail, grads, spp,
-                                         seed + 2 * 10 ** 5 + 7 * rounds)
-        except KeyboardInterrupt:
-            interrupted = True
-        except Exception:
-            if stop is None or not stop():
-                raise
-            interrupted = True
+        got, interrupted = _guarded(stop, polish_step, prob, mean, tail, grads, spp,
+                                    seed + 2 * 10 ** 5 + 7 * rounds)
+        if not interrupted:
+            mean, polished = got
         rounds += 1
         # the step went further than its noise: the fit was still on its way; go on
         # from where it stepped to, while iterations are left
@@ -1031,7 +1028,6 @@ def identifiability(prob, spp, seed, averaged=None, tail=None, grads=None, stage
     make a parameter undetermined. The target's noise and the misfit come from two
     renders at 4x the spp (_target_gradient_cov).
     """
-    import drjit as dr
     latents = prob.latents
     averaged = averaged or 1
     current = _current_latents(prob)
@@ -1049,17 +1045,9 @@ def identifiability(prob, spp, seed, averaged=None, tail=None, grads=None, stage
     elif grads and len(grads) > 2:
         g = np.array([[_along(gr[latents[i].key], c) for _, i, c in dirs] for gr in grads])
     else:  # the gradient's noise at the fit's spp, measured here
-        g = []
-        for r in range(GRADIENT_RENDERS):
-            values = {key: type(x)(x) for key, x in current.items()}
-            for x in values.values():
-                dr.enable_grad(x)
-            prob.apply(values)
-            _, surrogate = prob.decorrelated(spp, seed + 1009 * (r + 1))
-            dr.backward(surrogate)
-            g.append([_along(dr.grad(values[latents[i].key]), c) for _, i, c in dirs])
+        g = _gradient_samples(prob, {k: np.array(v) for k, v in current.items()}, dirs, spp,
+                              seed, GRADIENT_RENDERS)
         prob.apply(current)
-        g = np.array(g)
     gcov = np.atleast_2d(np.cov(g.T))
     diag = np.maximum(np.diag(hess), 1e-30)
     # H regularised, so that a direction the target does not see comes out unbounded
