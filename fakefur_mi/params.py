@@ -67,6 +67,10 @@ DEFAULT_TANGENT_SPACE = 'local'
 # Multiple scattering (docs/MODEL.md): the light the single-scattering model loses
 # comes back; false gives Goldman's model exactly.
 DEFAULT_MULTIPLE_SCATTERING = True
+# The hair's shadow (docs/MODEL.md, "The shadow at depth"): depth, the first hair seen at
+# its depth in the coat and the light's way from there; goldman, Goldman's 1 - s alpha(L).
+HAIR_SHADOWS = ('depth', 'goldman')
+DEFAULT_HAIR_SHADOW = 'depth'
 
 
 def default_text(name):
@@ -82,6 +86,8 @@ def default_text(name):
         return DEFAULT_TANGENT_SPACE
     if name == 'multiple_scattering':
         return 'true' if DEFAULT_MULTIPLE_SCATTERING else 'false'
+    if name == 'hair_shadow':
+        return DEFAULT_HAIR_SHADOW
     if name in ('shell', 'curved', 'hybrid'):
         return 'false'
     if name in ('curvature', 'curvature_shear'):
@@ -94,7 +100,8 @@ def default_text(name):
 
 ALL_PARAMS = tuple(COLOR_PARAMS) + tuple(FLOAT_PARAMS) + ('hair_count', 'tangent',
                                                           'tangent_space',
-                                                          'multiple_scattering', 'shell',
+                                                          'multiple_scattering',
+                                                          'hair_shadow', 'shell',
                                                           'hybrid',
                                                           'curved', 'curvature',
                                                           'curvature_shear',
@@ -139,6 +146,12 @@ def check_hair_count(n):
     if not (math.isfinite(n) and (n == 0 or n >= 1)):
         raise FakeFurError(f'fakefur: "hair_count" must be 0 (the n -> infinity limit) '
                            f'or >= 1, got {n:g}')
+
+
+def check_hair_shadow(kind):
+    if kind not in HAIR_SHADOWS:
+        raise FakeFurError(f'fakefur: "hair_shadow" must be one of '
+                           f'{", ".join(HAIR_SHADOWS)}, got "{kind}"')
 
 
 def check_tangent_space(space):

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 DEFAULTS = dict(kd=0.5, ks=0.5, exponent=20.0, kd_skin=1.0, density=1.0, hair_area=0.15,
-                hair_count=100.0, shadow=0.5, reflect=1.0, transmit=1.0,
+                hair_count=100.0, shadow=0.5, hair_shadow='depth', reflect=1.0, transmit=1.0,
                 surface_attenuation=1.0, surface_cos_min=0.0, surface_cos_max=0.25,
                 hair_color=(0.63759687, 0.28744084, 0.17788842),
                 skin_color=(1.0, 0.4677838, 0.5332764), specular_color=(1.0, 1.0, 1.0),
@@ -19,6 +19,19 @@ DEFAULTS = dict(kd=0.5, ks=0.5, exponent=20.0, kd_skin=1.0, density=1.0, hair_ar
 
 def _dot(a, b):
     return np.sum(a * b, axis=-1)
+
+
+def coverage(v, t, prm):
+    """x(V): over flat skin (coverage_x), or over curved skin where prm has
+    'curvature_local' (curved_coverage, as alpha takes it)."""
+    if 'curvature_local' not in prm:
+        return coverage_x(v, t, prm)
+    kxx, kxy, kyy = prm['curvature_local']
+    q = np.maximum(v[..., 0] ** 2 + v[..., 1] ** 2, 1e-300)
+    kappa = np.where(q > 1e-14, (kxx * v[..., 0] ** 2 + 2 * kxy * v[..., 0] * v[..., 1]
+                                 + kyy * v[..., 1] ** 2) / q, 0.5 * (kxx + kyy))
+    return curved_coverage(np.atleast_2d(v), t, prm, kappa, (kxx, kxy, kyy), nodes=400,
+                           divergence=prm.get('divergence'))
 
 
 def alpha(v, t, prm):
@@ -42,6 +55,77 @@ def alpha(v, t, prm):
     else:
         a = 1.0 - np.clip(1.0 - x / n, 0.0, 1.0) ** n
     return np.where(v[..., 2] > 0, a, 1.0)
+
+
+def coverage_x(v, t, prm):
+    """x(V) = D A_h |V x T| / V.z over flat skin (inf where V.z <= 0)."""
+    cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return np.where(v[..., 2] > 0, prm['density'] * prm['hair_area']
+                        * np.sqrt(1.0 - cos_vt ** 2) / v[..., 2], np.inf)
+
+
+def shadow_at_depth(x_e, x_l, prm):
+    """The light that reaches the first hair seen along E (docs/MODEL.md, "The shadow at
+    depth"): int_0^1 x_E e^(-x_E u) e^(-y u) du / alpha(E), y = 2 s x_L, as
+    x_E / (x_E + y) alpha(x_E + y) / alpha(x_E), with the binomial alpha of hair_count n."""
+    y = 2.0 * prm['shadow'] * x_l
+    n = prm['hair_count']
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        total = x_e + y
+        ratio = np.where(total > 0, x_e / total, 1.0)
+        top = _opacity(total, n)
+        bottom = _opacity(x_e, n)
+        small = bottom < 1e-12          # alpha(x) ~ x (1 - x (1 - 1/n) / 2): the limit
+        sparse = 1.0 - 0.5 * y * (1.0 - (1.0 / n if n else 0.0))
+        return np.where(small, sparse, ratio * top / np.where(small, 1.0, bottom))
+
+
+def strip_c(t, prm):
+    """c = D (r_b + r_t)^2 / max(T.N, 0.05), or None without the hair's width."""
+    if 'length' not in prm:
+        return None
+    return prm['density'] * (prm['radius_base'] + prm['radius_tip']) ** 2 / max(t[2], 0.05)
+
+
+def _overlap_terms(x_e, x_l, kappa, s_phi):
+    with np.errstate(divide='ignore', invalid='ignore'):
+        mu = np.where(kappa > 1e-7, np.minimum(x_l, x_e / np.where(kappa > 1e-7, kappa, 1)), 0)
+    return mu, s_phi
+
+
+def correlation_gain(x_e, x_l, kappa, s_phi, c, prm, nodes=2000):
+    """The Poisson shadow at depth with the light's path through the view's hair-free
+    strip over the same without it (MODEL.md, "View and light through the same hairs"),
+    by a midpoint rule of ``nodes`` points in v = 1 - e^(-x_E u) over the first hair's
+    depth; per row."""
+    mu, s_phi = _overlap_terms(x_e, x_l, kappa, s_phi)
+    s = prm['shadow']
+    out = np.ones(len(x_e))
+    for i in range(len(x_e)):
+        xe, xl = float(x_e[i]), float(x_l[i])
+        if not (np.isfinite(xe) and np.isfinite(xl)):
+            continue
+        if xe < 1e-9:
+            u = (np.arange(nodes) + 0.5) / nodes
+        else:
+            v = (np.arange(nodes) + 0.5) / nodes * -np.expm1(-xe)
+            u = -np.log1p(-v) / xe
+        reach = c / max(s_phi[i], 1e-6)
+        m = np.minimum(mu[i] * u, reach)
+        ov = m - m * m * s_phi[i] / (2 * c)
+        w = np.exp(-2 * s * xl * (u - u[0]))   # the light's way, scaled: no underflow
+        out[i] = np.sum(w * np.exp(2 * s * ov)) / np.sum(w)
+    return np.maximum(out, 1.0)
+
+
+def skin_gain(x_e, x_l, kappa, s_phi, c):
+    """e^ov: the skin's light where the light's path runs through the view's strip."""
+    mu, s_phi = _overlap_terms(x_e, x_l, kappa, s_phi)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        reach = c / np.maximum(s_phi, 1e-6)
+    m = np.minimum(mu, reach)
+    return np.exp(np.clip(m - m * m * s_phi / (2 * c), 0, x_l))
 
 
 def normal_curvature(v, k):
@@ -164,7 +248,27 @@ def eval_fakefur(e, l, prm, components=(True, True)):
     psi_hair_d = (fdir * fsurf)[:, None] * psi_d
     psi_hair_s = (fdir * fsurf)[:, None] * psi_s
     a_e, a_l = alpha(e, t, prm), alpha(l, t, prm)
-    shadow = (1 - prm['shadow'] * a_l)[:, None]
+    depth = prm.get('hair_shadow', 'depth') == 'depth'
+    if depth:
+        x_e, x_l = coverage(e, t, prm), coverage(l, t, prm)
+        shadow = shadow_at_depth(x_e, x_l, prm)
+        c = strip_c(t, prm)
+        if c is not None:   # the light's path through the view's strip
+            c_tl, c_te = _dot(t, l), _dot(t, e)
+            with np.errstate(divide='ignore', invalid='ignore'):
+                ss = np.sqrt((1 - c_tl ** 2) * (1 - c_te ** 2))
+                kap = (_dot(l, e) - c_tl * c_te) / ss
+                sphi = np.abs(_dot(l, np.cross(e, t[None, :]))) / ss
+            ok = np.isfinite(kap) & (ss > 1e-12)
+            kap = np.where(ok, np.clip(kap, -1, 1), 0.0)
+            sphi = np.where(ok, np.clip(sphi, 0, 1), 1.0)
+            shadow = shadow * correlation_gain(x_e, x_l, kap, sphi, c, prm)
+            a_l = 1 - (1 - a_l) * skin_gain(x_e, x_l, kap, sphi, c)
+        shadow = shadow[:, None]
+    else:
+        shadow = (1 - prm['shadow'] * a_l)[:, None]
+    if prm.get('multiple_scattering', True):  # the fibre's half of the diffuse goes up
+        psi_hair_d = 0.5 * psi_hair_d
     skin = ((1 - a_l) * prm['kd_skin'] * l[:, 2] / math.pi)[:, None] * cs[None, :]
     out = np.zeros((len(e), 3))
     if components[0]:
@@ -254,18 +358,73 @@ def _fsurf(z, prm):
         smoothstep(prm['surface_cos_min'], prm['surface_cos_max'], z) - 1)
 
 
+def _circle_rise(c, kappa, d):
+    """The distance along a line from the skin, at cos c to the normal, to the height d
+    over a circle of curvature kappa (>= 0): the root of s^2 + 2 R c s = 2 R d + d^2."""
+    c = np.asarray(c, np.float64)
+    if kappa <= 0:
+        return d / c
+    r = 1.0 / kappa
+    return -r * c + np.sqrt((r * c) ** 2 + 2 * r * d + d * d)
+
+
+def _circle_height(c, kappa, s):
+    """The height over that circle after a distance s along the line."""
+    if kappa <= 0:
+        return s * c
+    r = 1.0 / kappa
+    return math.sqrt(r * r + s * s + 2 * r * s * c) - r
+
+
+def rule_path_ratio(q, t, prm):
+    """Over curved skin, the quadrature's scale of x(q): the path's length to the top of
+    the layer over the circle of q's normal curvature, over the flat path's (MODEL.md,
+    "The integrals in the kernel")."""
+    k = prm['curvature_local']
+    tz = max(t[2], 0.05)
+    top = _circle_height(tz, max(float(normal_curvature(t, k)[0]), 0.0), prm['length'])
+    kq = np.maximum(normal_curvature(q, k), 0.0)
+    return np.array([_circle_rise(qz, kk, top) for qz, kk in zip(q[:, 2], kq)]) * q[:, 2] / top
+
+
 def white_albedo_parts(v, t, prm):
-    """(S, H_d, H_s(v), mean alpha) of the white coat by MODEL.md's quadratures, for
-    rows of unit vectors v (N, 3): S, H_d and mean alpha are scalars, H_s (N,)."""
-    k = prm['kd'] + prm['ks']
-    kd_w, ks_w = (prm['kd'] / k, prm['ks'] / k) if k > 0 else (0.5, 0.5)
+    """(S, h_1(v), h_u, d_1(v), g_s(v)) of the white coat by MODEL.md's quadratures, for
+    rows of unit vectors v (N, 3): S and h_u are scalars, the rest (N,). h_1, h_u and
+    d_1 with unit weight, as ratios to the rule's int |T x L|; g_s the highlight's."""
     x0, n, s = prm['density'] * prm['hair_area'], prm['hair_count'], prm['shadow']
+    depth = prm.get('hair_shadow', 'depth') == 'depth'
     q = quadrature_about(t)
     s_tq = np.linalg.norm(np.cross(t[None, :], q), axis=1)
-    a_q = _opacity(x0 * s_tq / q[:, 2], n)
+    x_q = x0 * s_tq / q[:, 2]
+    if 'curvature_local' in prm:
+        x_q = x_q * rule_path_ratio(q, t, prm)
+    a_q = _opacity(x_q, n)
     wq = MS_WEIGHTS
+    w_f = wq * _fsurf(q[:, 2], prm) * s_tq   # f_surf: the light that reaches a hair
+    w_t = wq * s_tq                          # and not the light that leaves it
+    norm = np.sum(wq * s_tq)
+    x_v = coverage(v, t, prm)
+    if depth:
+        # the first hair's shadow, per (view, direction of the rule)
+        sh1 = shadow_at_depth(x_v[:, None], x_q[None, :], prm)
+        y = 2 * s * x_q
+        h_u = np.sum(w_t * np.where(y > 0, _opacity(y, n) / np.where(y > 0, y, 1), 1.0)) / norm
+        # its down half: int_0^1 x_E e^(-x_E u) e^(-y (1 - u)) du / (1 - e^(-x_E)), Poisson
+        xe = x_v[:, None]
+        with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+            diff = xe - y[None, :]
+            close = np.abs(diff) < 1e-6
+            down = np.where(close, xe * np.exp(-y[None, :]),
+                            xe * (np.exp(-y[None, :]) - np.exp(-xe)) / np.where(close, 1, diff))
+            down = down / -np.expm1(-xe)
+        down = np.where(np.isfinite(down), down, 0.0)
+        d_1 = np.sum(w_t[None, :] * np.minimum(down, 1.0), axis=1) / norm
+    else:
+        sh1 = np.broadcast_to(1 - s * a_q, (len(v), len(q)))
+        h_u = np.sum(w_t * (1 - s * a_q)) / norm
+        d_1 = np.full(len(v), h_u)
+    h_1 = np.sum(w_f[None, :] * sh1, axis=1) / norm
     mean_alpha = 2 * np.sum(wq * a_q * q[:, 2])
-    h_d = kd_w * np.sum(wq * (1 - s * a_q) * _fsurf(q[:, 2], prm) * s_tq) / np.sum(wq * s_tq)
     c_tv = v @ t
     s_tv = np.linalg.norm(np.cross(t[None, :], v), axis=1)
     th_v, th_t = np.arccos(np.clip(c_tv, -1, 1)), math.acos(min(max(t[2], -1.0), 1.0))
@@ -275,7 +434,7 @@ def white_albedo_parts(v, t, prm):
     hi = np.min([np.full(len(v), min(math.pi / 2, reach)), 1.5 * math.pi - th_v - th_t,
                  math.pi - th_v], axis=0)
     span = np.maximum(hi - lo, 0.0)
-    h_s = np.zeros(len(v))
+    g_s = np.zeros(len(v))
     for node, wb in MS_BETA:
         beta = lo + span * (0.5 + 0.5 * node)
         s_b, c_b = np.sin(beta), np.cos(beta)
@@ -297,35 +456,39 @@ def white_albedo_parts(v, t, prm):
         for a0, a1, k in ((0.0, phi_c, 1), (phi_c, phi_max, 2)):
             for node_p, wp in zip(*np.polynomial.legendre.leggauss(k)):
                 z = np.maximum(mu + rho * np.cos(a0 + (a1 - a0) * (0.5 + 0.5 * node_p)), 1e-7)
-                arc += 0.5 * wp * (a1 - a0) * (1 - s * _opacity(x0 * s_l / z, n)) * _fsurf(z, prm)
-        h_s += lobe * s_l / math.pi * arc
-    return 1 - mean_alpha, h_d, ks_w * h_s, mean_alpha
+                x_l = x0 * s_l / z
+                sh = (shadow_at_depth(x_v, x_l, prm) if depth
+                      else 1 - s * _opacity(x_l, n))
+                arc += 0.5 * wp * (a1 - a0) * sh * _fsurf(z, prm)
+        g_s += lobe * s_l / math.pi * arc
+    return 1 - mean_alpha, h_1, h_u, d_1, g_s
 
 
 def multiple_scattering(e, l, t, prm):
-    """M(E) L.z / pi, per row of e, l (MODEL.md): the chain of bounces between hair and
-    skin, A(E), less the single-scattering albedo E_1(E), clipped at 0."""
+    """M(E) L.z / pi, per row of e, l (MODEL.md, "Its colour"): the chain of bounces
+    between hair and skin, A(E), less the coat's single-scattering albedo E_1(E) (the
+    fibre's diffuse half), clipped at 0, both written as MODEL.md states them."""
     ch, cs = np.asarray(prm['hair_color']), np.asarray(prm['skin_color'])
     cp = np.asarray(prm['specular_color'])
     k = prm['kd'] + prm['ks']
     kd_w, ks_w = (prm['kd'] / k, prm['ks'] / k) if k > 0 else (0.5, 0.5)
-    s_skin, h_d, h_s, _ = white_albedo_parts(e, t, prm)
-    g_d = h_d / kd_w if kd_w > 0 else white_albedo_parts(e, t, dict(prm, kd=1.0, ks=0.0))[1]
-    g_s = h_s / ks_w if ks_w > 0 else white_albedo_parts(e, t, dict(prm, kd=0.0, ks=1.0))[2]
+    s_skin, h_1, h_u, d_1, g_s = white_albedo_parts(e, t, prm)
     a_e = alpha(e, t, prm)[:, None]
-    esc = (kd_w * g_d + ks_w * g_s)[:, None]
     rho = 0.5 * (prm['reflect'] + prm['transmit'])
     a_h = np.clip((prm['kd'] * ch + prm['ks'] * cp) * rho, 0, 1)[None]
     a_s = np.clip(prm['kd_skin'] * cs, 0, 1)[None]
-    # R_H = a_h (g/2 + g/2 R_K + (1 - g) R_H), R_K = a_s (S + (1 - S) R_H), g = g_d
-    if np.all(a_h >= 1) and np.all(a_s >= 1):
-        r_h = np.ones_like(a_h)
-    else:
-        r_h = np.where((a_h >= 1) & (a_s >= 1), 1.0, a_h * 0.5 * g_d * (1 + a_s * s_skin) / (
-            1 - a_h * (1 - g_d + 0.5 * g_d * a_s * (1 - s_skin))))
+    # the later hairs: R_H = a_h (h/2 + h/2 R_K + (1 - h) R_H), R_K = a_s (S + (1 - S) R_H)
+    h = h_u
+    with np.errstate(divide='ignore', invalid='ignore'):
+        r_h = np.where((a_h >= 1) & (a_s >= 1), 1.0, a_h * 0.5 * h * (1 + a_s * s_skin) / (
+            1 - a_h * (1 - h + 0.5 * h * a_s * (1 - s_skin))))
     r_k = a_s * (s_skin + (1 - s_skin) * r_h)
-    chain = a_e * a_h * (0.5 * esc + 0.5 * g_d * r_k + (1 - 0.5 * esc - 0.5 * g_d) * r_h) \
-        + (1 - a_e) * r_k
-    single = a_e * rho * (prm['kd'] * ch * g_d + prm['ks'] * cp * g_s[:, None]) \
-        + (1 - a_e) * a_s * s_skin
+    # the first hair seen from E: its single scattering, then what it keeps back, of
+    # which sigma_1 reaches the skin
+    first = rho * (prm['kd'] * ch[None] * 0.5 * h_1[:, None] + prm['ks'] * cp[None] * g_s[:, None])
+    escape = kd_w * 0.5 * h_1 + ks_w * g_s
+    sigma_1 = np.clip(0.5 * d_1 / np.maximum(1 - escape, 1e-7), 0, 1)[:, None]
+    kept = np.maximum(np.clip((prm['kd'] * ch + prm['ks'] * cp) * rho, None, 1)[None] - first, 0)
+    chain = a_e * (first + kept * (sigma_1 * r_k + (1 - sigma_1) * r_h)) + (1 - a_e) * r_k
+    single = a_e * first + (1 - a_e) * a_s * s_skin
     return np.maximum(chain - single, 0) * (np.maximum(l[:, 2], 0.0) / math.pi)[:, None]

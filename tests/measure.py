@@ -183,3 +183,36 @@ def patch_radiance(mi, scene, spp, seed, blocks=4):
     h = img.shape[0] // blocks
     means = img[:h * blocks, :h * blocks].reshape(blocks, h, blocks, h, 3).mean(axis=(1, 3))
     return img.reshape(-1, 3).mean(0), means.reshape(-1, 3).std(0, ddof=1) / blocks
+
+
+def hair_visibility(mi, scene, light, rays=200000, seed=0, half=VIEW_HALF):
+    """Of the hairs that rays straight down onto the patch (the view along +z) meet first,
+    the fraction lit from the direction ``light`` (unit, towards the light): (as
+    Mitsuba's shadow rays find it, spawned from the hit; ignoring the hit hair's own
+    segment, traced on through it). The two differ where the light's path lies in the
+    plane of the hair and the view: there the spawned rays meet their own curve again
+    (Embree's round curves; 13-17 % of them at D A_h 8, measured), so that a path
+    tracer's strands are too dark by as much. ``scene``: a loaded strand scene."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-half, half, (rays, 2))
+    o = np.column_stack([q, np.full(rays, 1.0)])
+    si = scene.ray_intersect(mi.Ray3f(mi.Point3f(o.T.astype(np.float32)),
+                                      mi.Vector3f(0.0, 0.0, -1.0)))
+    on_hair = np.array(si.is_valid()) & (np.array(si.p.z) > 1e-5)
+    light = np.asarray(light, np.float64) / np.linalg.norm(light)
+    d = mi.Vector3f(*[float(c) for c in light])
+    spawned = ~np.array(scene.ray_test(si.spawn_ray(d)))
+    own = np.array(si.prim_index)
+    p = np.array(si.p).T + 1e-6 * np.array([0.0, 0.0, 1.0])
+    blocked = np.zeros(rays, bool)
+    alive = on_hair.copy()
+    for _ in range(4):  # through the hit hair's own segment, as often as it is met
+        s2 = scene.ray_intersect(mi.Ray3f(mi.Point3f(p.T.astype(np.float32)), d))
+        hit = np.array(s2.is_valid()) & alive
+        same = hit & (np.array(s2.prim_index) == own) & (np.array(s2.p.z) > 1e-5)
+        blocked |= hit & ~same
+        alive = same
+        if not alive.any():
+            break
+        p = np.array(s2.p).T + 1e-6 * light
+    return float(spawned[on_hair].mean()), float((~blocked)[on_hair].mean())

@@ -78,7 +78,9 @@ def test_flat_skin_is_goldman(variant_llvm_ad_rgb):
     f0 = bsdf_eval(mi.load_dict(base), e, l)
     f1 = bsdf_eval(mi.load_dict(dict(base, curvature=[0, 0, 0], curvature_shear=[0, 0, 0])),
                    e, l)
-    np.testing.assert_allclose(f1, f0, rtol=2e-6, atol=1e-9)
+    # x agrees to 2e-6; a shadow e^(-x u) at depth passes its round-off on times x (a
+    # few at D A_h 4.5 here): 4e-6
+    np.testing.assert_allclose(f1, f0, rtol=4e-6, atol=1e-9)
 
 
 def framed(e, n=(0.0, 0.0, 1.0)):

@@ -31,6 +31,8 @@ def to_dict(prm):
             d[k] = [float(c) for c in v]
         elif k == 'hair_count':
             d[k] = int(v)
+        elif isinstance(v, (str, bool)):
+            d[k] = v
         else:
             d[k] = float(v)
     return d
@@ -44,7 +46,8 @@ def random_params(rng, max_exponent=200.0):
                shadow=rng.uniform(0, 1), reflect=rng.uniform(0, 1), transmit=rng.uniform(0, 1),
                surface_attenuation=rng.uniform(0, 1), surface_cos_min=rng.uniform(0, 0.3),
                hair_color=tuple(rng.uniform(0, 1, 3)), skin_color=tuple(rng.uniform(0, 1, 3)),
-               specular_color=tuple(rng.uniform(0, 1, 3)), tangent=tuple(rng.normal(size=3)))
+               specular_color=tuple(rng.uniform(0, 1, 3)), tangent=tuple(rng.normal(size=3)),
+               hair_shadow=str(rng.choice(['depth', 'goldman'])))
     prm['surface_cos_max'] = prm['surface_cos_min'] + rng.uniform(0, 0.5)
     return prm
 
@@ -155,8 +158,36 @@ def test_hair_geometry_alternative(variant_llvm_ad_rgb):
     e, l = upper_dirs(rng, 500), upper_dirs(rng, 500)
     geo = mi.load_dict({'type': 'fakefur', 'length': 2.0, 'radius_base': 0.05,
                         'radius_tip': 0.01, 'density': 3.0})
-    prm = dict(DEFAULTS, hair_area=2.0 * 0.06, density=3.0)
+    prm = dict(DEFAULTS, hair_area=2.0 * 0.06, density=3.0, length=2.0, radius_base=0.05,
+               radius_tip=0.01)
     assert_close(jit_eval(geo, e, l), eval_fakefur(e, l, prm))
+
+
+def test_eval_matches_numpy_with_the_hairs_width(variant_llvm_ad_rgb):
+    """Coats with the hair's length and radii, whose view and light paths run through the
+    same hairs where they lie on the same side of the hair (docs/MODEL.md): against the
+    twin's midpoint rule over the first hair's depth, the kernel's 4-point rule within
+    0.5 %; half the directions in the plane of the hair and the view, where it counts."""
+    rng = np.random.default_rng(21)
+    for _ in range(12):
+        length = rng.uniform(0.01, 0.2)
+        rb, rt = rng.uniform(1e-4, 3e-3), rng.uniform(1e-5, 3e-3)
+        d_ah = rng.choice([0.3, 2.0, 8.0])
+        prm = dict(DEFAULTS, length=length, radius_base=rb, radius_tip=rt,
+                   hair_area=length * (rb + rt), density=d_ah / (length * (rb + rt)),
+                   hair_count=float(rng.choice([0, 100])), shadow=rng.uniform(0.2, 0.8),
+                   tangent=tuple(rng.normal(size=3) * [1, 1, 0.5] + [0, 0, 0.8]),
+                   multiple_scattering=bool(rng.integers(2)))
+        t = np.asarray(prm['tangent']) / np.linalg.norm(prm['tangent'])
+        e = upper_dirs(rng, 200)
+        l = upper_dirs(rng, 200)
+        # the light in the plane of the hair and the view, on the view's side
+        w = e[:100] + rng.uniform(-0.8, 0.8, (100, 1)) * t
+        w[:, 2] = np.abs(w[:, 2]) + 0.05
+        l[:100] = w / np.linalg.norm(w, axis=1)[:, None]
+        d = {k: v for k, v in to_dict(prm).items() if k != 'hair_area'}
+        bsdf = mi.load_dict(d)
+        assert_close(jit_eval(bsdf, e, l), eval_fakefur(e, l, prm), rtol=5e-3)
 
 
 def test_alpha_limits():
@@ -814,6 +845,7 @@ BAD = [
     ({'hair_count': -3}, r'"hair_count" must be 0'),
     ({'tangent_space': 'object'},
      r'"tangent_space" must be one of local, world, comb, got "object"'),
+    ({'hair_shadow': 'deep'}, r'"hair_shadow" must be one of depth, goldman, got "deep"'),
     ({'lift': 30.0}, r'"lift" applies only with tangent_space "comb" \(this one is "local"\)'),
     ({'tangent_space': 'comb', 'lift': 95.0}, r'"lift" must be in \[0, 90\], got a value of 95'),
     ({'hair_area': 0.1, 'length': 1.0}, r'either "hair_area" or "length"'),
@@ -948,5 +980,83 @@ def test_multiple_scattering_is_off_exactly(variant_llvm_ad_rgb):
                                  mi.Vector3f(l.T.astype(np.float32)))).T
         want = eval_fakefur(e, l, dict(DEFAULTS, multiple_scattering=False, **cfg))
         assert np.allclose(got, want, rtol=1e-3, atol=1e-6)
-        with_ms = eval_fakefur(e, l, dict(DEFAULTS, **cfg))
-        assert np.all(with_ms >= want - 1e-12) and np.any(with_ms > want * 1.01)
+        # with the term on, the coat's hair is the fibre (half its diffuse light goes
+        # up: Goldman's hair with K_d / 2), and the term only adds light to that
+        ms = mi.load_dict(dict(cfg, type='fakefur'))
+        with_ms = np.array(ms.eval(mi.BSDFContext(), interaction(e),
+                                   mi.Vector3f(l.T.astype(np.float32)))).T
+        fibre = eval_fakefur(e, l, dict(DEFAULTS, multiple_scattering=False, **cfg,
+                                        kd=0.5 * DEFAULTS['kd']))
+        assert np.all(with_ms >= fibre - 1e-3 * fibre - 1e-6)
+        assert np.any(with_ms > fibre * 1.01)
+
+
+# -- the shadow at depth (docs/MODEL.md, "The shadow at depth") -------------------
+
+@pytest.mark.parametrize('hair_count, tol', [(0.0, 2e-4), (7.0, 0.05), (100.0, 4e-3)])
+def test_depth_shadow_is_the_first_hairs_mean_transmittance(variant_llvm_ad_rgb, hair_count,
+                                                            tol):
+    """model.core.depth_shadow against the expectation it states, integrated over the
+    first hair's depth u with 20,000 midpoints in float64. n = 0 (Poisson): u has the
+    density x_E e^(-x_E u) / alpha(E) and the light reaches it through e^(-y u), y = 2 s
+    x_L, which the closed form is exactly. n >= 1 hairs, each meeting the view above
+    depth u with probability x_E u / n and the light's path with y u / n: the first
+    hair's density is x_E (1 - x_E u / n)^(n-1) and the other n - 1 let the light
+    through with (1 - y u / n)^(n-1); the closed form takes the two binomials as one,
+    off by O(1/n): measured 0.3 % at n = 100, 4.4 % at n = 7 (18 % at n = 2)."""
+    from fakefur_mi.model.core import depth_shadow
+    rng = np.random.default_rng(3)
+    x_e = np.concatenate([rng.uniform(0, 20, 300), [0.0, 1e-6, 1e-3, 50.0, 1e4]])
+    x_l = np.concatenate([rng.uniform(0, 20, 300), [3.0, 0.0, 2.0, 1e-3, 1.0]])
+    s = rng.uniform(0, 1, len(x_e))
+    u = (np.arange(20000) + 0.5) / 20000
+    n = hair_count
+    want = []
+    for xe, xl, ss in zip(x_e, x_l, s):
+        y = 2 * ss * xl
+        if n == 0:
+            dens, light = np.exp(-xe * u), np.exp(-y * u)
+        else:
+            dens = np.clip(1 - xe * u / n, 0, 1) ** (n - 1)
+            light = np.clip(1 - y * u / n, 0, 1) ** (n - 1)
+        want.append(np.sum(dens * light) / np.sum(dens))
+    got = np.array(depth_shadow(mi.Float(s), mi.Float(x_e), mi.Float(x_l), hair_count))
+    assert np.all(np.isfinite(got))
+    assert np.max(np.abs(got - want)) < tol, np.max(np.abs(got - want))
+
+
+def test_depth_shadow_is_goldmans_where_the_coat_is_sparse(variant_llvm_ad_rgb):
+    """To first order in the coat's density the shadow at depth is Goldman's 1 - s x_L
+    (s = 1/2 the coat's own), and it falls far below Goldman's 1 - s alpha(L) -> 1 - s
+    where the coat is dense: the hair seen then sits deep."""
+    from fakefur_mi.model.core import depth_shadow
+    s = np.array([0.5, 0.2, 0.9])
+    for x in (1e-3, 1e-2):
+        got = np.array(depth_shadow(mi.Float(s), mi.Float(x), mi.Float(2 * x), 0.0))
+        assert np.allclose(got, 1 - s * 2 * x, atol=3 * (3 * x) ** 2)
+    dense = np.array(depth_shadow(mi.Float(0.5), mi.Float(10.0), mi.Float(10.0), 0.0))
+    assert np.isclose(dense[0], 0.5 * (1 - math.exp(-20)) / (1 - math.exp(-10)), rtol=1e-5)
+    assert dense[0] < 0.51 and 1 - 0.5 * (1 - math.exp(-10)) > 0.5
+
+
+def test_hair_shadow_goldman_is_the_case_studys_model(variant_llvm_ad_rgb):
+    """hair_shadow goldman is MODEL.md's 1 - s alpha(L) (the twin), depth the shadow at
+    depth (the twin); in a dense coat seen at a grazing angle the hair seen sits at the
+    top and is lit brighter than Goldman's, seen face-on under a grazing light it sits
+    deep and is darker."""
+    rng = np.random.default_rng(8)
+    e, l = upper_dirs(rng, 300), upper_dirs(rng, 300)
+    cfg = dict(density=100.0, multiple_scattering=False, kd=1.0, ks=0.0,
+               surface_attenuation=0.0, tangent=[0.0, 0.0, 1.0])
+    bsdfs = {kind: mi.load_dict(dict(cfg, type='fakefur', hair_shadow=kind))
+             for kind in ('goldman', 'depth')}
+    for kind, bsdf in bsdfs.items():
+        assert_close(jit_eval(bsdf, e, l), eval_fakefur(e, l, dict(DEFAULTS, hair_shadow=kind,
+                                                                    **cfg)))
+    graze, face = np.array([[0.995, 0.0, 0.0999]]), np.array([[0.0, 0.0, 1.0]])
+    graze = graze / np.linalg.norm(graze)
+    up = np.array([[0.6, 0.0, 0.8]])
+    assert jit_eval(bsdfs['depth'], graze, up)[0, 0] > 1.5 * jit_eval(bsdfs['goldman'], graze,
+                                                                       up)[0, 0]
+    assert jit_eval(bsdfs['depth'], up, graze)[0, 0] < 0.5 * jit_eval(bsdfs['goldman'], up,
+                                                                       graze)[0, 0]

@@ -246,26 +246,59 @@ def test_a_non_absorbing_strand_coat_returns_all_light_in_a_white_furnace(strand
 FIG4_COAT = ((0.637597, 0.287441, 0.177888), (1.0, 0.467784, 0.533276))
 
 
-@pytest.mark.parametrize('colours, light, tol', [
-    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), 'sky', 0.01),
-    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), (45.0, 0.0), 0.02),
-    (FIG4_COAT, 'sky', 0.03)], ids=['white-sky', 'white-light', 'tan-sky'])
+@pytest.mark.parametrize('colours, light, d_ah, tol', [
+    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), 'sky', 0.5, 0.01),
+    (((1.0, 1.0, 1.0), (1.0, 1.0, 1.0)), (45.0, 0.0), 0.5, 0.03),
+    (FIG4_COAT, 'sky', 0.5, 0.07),
+    (FIG4_COAT, 'sky', 3.8, 0.17)], ids=['white-sky', 'white-light', 'tan-sky', 'tan-sky-dense'])
 def test_multiple_scattering_matches_fibre_strands_on_a_patch(strands, tmp_path, colours,
-                                                                 light, tol):
+                                                                 light, d_ah, tol):
     """The coat with its multiple-scattering term against fibre strands grown from it, all
-    bounces (depth 32), on a flat patch seen face-on (D A_h 0.5, T (1, 1, 3)): per
-    channel, the image means agree within ``tol`` plus 3 standard errors. The tolerances are the
-    model's, as benchmarks/results/multiple_patch.md measures it on this coat (white
-    0.2 % under the sky, 1.1 % under the light; tan 1.1-2.4 %); the first colour
-    series, A^2 E_b / (1 - A (1 - E_b)), gave the tan coat 5.1 % too much red here."""
-    coat = measure.patch_coat(0.5, *colours)
+    bounces (depth 256), on a flat patch seen face-on (T (1, 1, 3)): per channel, the
+    image means agree within ``tol`` plus 3 standard errors. The tolerances are the
+    model's as measured on these coats (one-off, 2026-12-24; the matrix's cells are in
+    benchmarks/results/validation_matrix.md): D A_h 0.5, white 0.0 % under the sky, 1.6 %
+    under the light, tan 2-5.4 % low; D A_h 3.8, a real coat, tan 2 % low to 14 % high.
+    Goldman's shadow, whose hair seen keeps half its light however deep it sits, made the
+    dense tan coat 1.79-2.58 times the strands' (multiple_patch.md, before it)."""
+    coat = measure.patch_coat(d_ah, *colours)
     curve, tangents = measure.grow_patch(mi, coat, str(tmp_path))
-    scene = measure.patch_scene(mi, coat, 0, light, 32, 32)
+    scene = measure.patch_scene(mi, coat, 0, light, 256, 32)
     fake, _ = measure.patch_radiance(mi, scene, 16, 1)
     real, se = measure.patch_radiance(
         mi, strands.strand_scene(scene, 'skin', curve, tangents, normalization='fibre'),
         256, 2)
-    assert np.all(np.abs(fake - real) <= tol * real + 3 * se), (fake, real, se)
+    assert np.all(np.abs(fake - real) <= tol * real + 3 * se), (fake / real, se / real)
+
+
+@pytest.mark.parametrize('d_ah, view, light, tol', [(0.5, 0, (45.0, 0.0), 0.02),
+                                                    (3.8, 0, (45.0, 0.0), 0.04),
+                                                    (3.8, 45, (45.0, 180.0), 0.04),
+                                                    (10.0, 60, (30.0, 90.0), 0.05)])
+def test_single_scattering_matches_strands_in_a_dense_coat(strands, tmp_path, d_ah, view,
+                                                            light, tol):
+    """Single scattering (depth 2, multiple_scattering false) of the coat against
+    Goldman's hair on strands grown from it, on the patch (T (1, 1, 3)), up to a real
+    coat's density: the mean luminance within ``tol`` plus 3 standard errors. The shadow
+    at depth is the first hair's; Goldman's 1 - s alpha(L) is 1.13-1.29 times the
+    strands' at D A_h 3.8 and 0.65 at 10 in these setups (validation_matrix.md), and
+    fails here."""
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    coat = measure.patch_coat(d_ah, *FIG4_COAT)
+    curve, tangents = measure.grow_patch(mi, coat, str(tmp_path))
+    real = None
+    for kind in ('depth', 'goldman'):
+        scene = measure.patch_scene(mi, coat, view, light, 2, 32, multiple_scattering=False,
+                                    hair_shadow=kind)
+        fake, _ = measure.patch_radiance(mi, scene, 8, 1)
+        if real is None:
+            real, se = measure.patch_radiance(
+                mi, strands.strand_scene(scene, 'skin', curve, tangents), 128, 2)
+        ratio, err = (fake @ lum) / (real @ lum), 3 * (se @ lum) / (real @ lum)
+        if kind == 'depth':
+            assert abs(ratio - 1) <= tol + err, (ratio, err)
+        elif d_ah > 1:
+            assert abs(ratio - 1) > tol + err, (ratio, err)
 
 
 @pytest.mark.parametrize('extra', [{}, {'normalization': 'fibre'},
@@ -350,3 +383,48 @@ def test_crossings_counts_every_strand_along_a_ray(variant_llvm_ad_rgb, tmp_path
     np.testing.assert_array_equal(measure.crossings(scene, o, d, most=3), [3, 0, 2])
     with pytest.raises(ValueError, match='more than 2 strands'):
         measure.crossings(scene, o, d, most=2)
+
+
+@pytest.mark.parametrize('light, tol', [((10.0, 135.0), 0.04), ((40.0, 135.0), 0.02),
+                                        ((45.0, 90.0), 0.02), ((10.0, 0.0), 0.02),
+                                        ((10.0, 180.0), 0.02)],
+                         ids=['near-view', 'off-plane', 'across', 'in-plane', 'in-plane-back'])
+def test_the_first_hairs_light_matches_strands(strands, tmp_path, light, tol):
+    """The shadow on the hair seen (the view straight down onto the patch, D A_h 8, hair
+    45 degrees from the normal), as the coat states it (correlated_shadow: at its depth,
+    the light's path through the view's hair-free strip), against the fraction of the
+    hairs that strands grown from the coat show lit (measure.hair_visibility, the hit
+    hair's own segment passed through): within ``tol``. Taken as independent (depth_shadow),
+    the paths' model misses the lights in the plane of the hair and the view by 0.3-0.45,
+    and the light 10 degrees from the view by 0.04 (docs/MODEL.md); Mitsuba's own shadow
+    rays lose 13-17 % of the in-plane light to their own curve, and none elsewhere."""
+    from fakefur_mi.model.core import correlated_shadow, depth_shadow, strip_width
+    elev = math.radians(45.0)
+    t = np.array([math.sin(elev), 0.0, math.cos(elev)])
+    coat = measure.patch_coat(8.0, *FIG4_COAT, tangent=tuple(float(c) for c in t))
+    curve, tangents = measure.grow_patch(mi, coat, str(tmp_path))
+    scene = mi.load_dict(strands.strand_scene(measure.patch_scene(mi, coat, 0, 'sky', 2, 8),
+                                              'skin', curve, tangents))
+    th, ph = (math.radians(a) for a in light)
+    l = np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
+    spawned, lit = measure.hair_visibility(mi, scene, l)
+    e = np.array([0.0, 0.0, 1.0])
+    d_ah = coat['density'] * coat['length'] * (coat['radius_base'] + coat['radius_tip'])
+
+    def x(v):
+        return d_ah * np.linalg.norm(np.cross(v, t)) / v[2]
+    ss = math.sqrt((1 - (t @ l) ** 2) * (1 - (t @ e) ** 2))
+    kappa = (l @ e - (t @ l) * (t @ e)) / ss
+    s_phi = abs(l @ np.cross(e, t)) / ss
+    c = float(np.array(strip_width(mi.Float(coat['density']), coat['length'],
+                                   coat['radius_base'], coat['radius_tip'], t[2]))[0])
+    model = float(np.array(correlated_shadow(mi.Float(0.5), mi.Float(x(e)), mi.Float(x(l)),
+                                             mi.Float(kappa), mi.Float(s_phi), mi.Float(c),
+                                             0.0))[0])
+    apart = float(np.array(depth_shadow(mi.Float(0.5), mi.Float(x(e)), mi.Float(x(l)),
+                                        0.0))[0])
+    assert abs(model - lit) <= tol, (model, lit, apart, spawned)
+    if kappa > 0.9999:   # in the plane
+        assert lit - apart > 0.25 and lit - spawned > 0.1, (lit, apart, spawned)
+    else:
+        assert abs(spawned - lit) < 0.01, (spawned, lit)

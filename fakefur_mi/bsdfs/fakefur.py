@@ -68,6 +68,11 @@ Fake fur (:monosp:`fakefur`)
    - Energy conservation: the light that single scattering loses to shadowing comes
      back as multiply scattered light, coloured by the bounces (docs/MODEL.md);
      ``false`` is Goldman's single-scattering model exactly. (Default: true)
+ * - hair_shadow
+   - |string|
+   - ``depth``: the hair seen from E lit through the coat above its depth (the first
+     hair at a depth with the density x_E e^(-x_E u), docs/MODEL.md); ``goldman``:
+     Goldman's 1 - s alpha(L), the case study's model as written. (Default: depth)
  * - shell
    - |bool|
    - The fur layer past the skin: the loaders (``fakefur_mi.load_file``,
@@ -115,7 +120,8 @@ Fake fur (:monosp:`fakefur`)
    - |exposed|
  * - shadow
    - |float| or |texture|
-   - s in [0, 1], strength of hair-on-hair shadowing. (Default: 0.5)
+   - s in [0, 1], strength of hair-on-hair shadowing: with ``depth``, the light's
+     optical depth times 2 s (1/2: the coat's own). (Default: 0.5)
    - |exposed|, |differentiable|
  * - reflect, transmit
    - |float| or |texture|
@@ -180,9 +186,10 @@ from ..model import coat
 from ..model.core import TINY, FurParams, comb_tangent, hair_area, reference_tangent
 from ..model.split import Share
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
-                      DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT, DEFAULT_TANGENT_SPACE,
-                      FLOAT_PARAMS, GEOMETRY_PARAMS, LAYER_HEIGHT_PARAMS, FakeFurError,
-                      check_hair_count, check_range, check_surface_cos, check_tangent_space,
+                      DEFAULT_HAIR_SHADOW, DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT,
+                      DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS,
+                      LAYER_HEIGHT_PARAMS, FakeFurError, check_hair_count,
+                      check_hair_shadow, check_range, check_surface_cos, check_tangent_space,
                       shape_name, srgb8_to_linear)
 
 
@@ -366,6 +373,8 @@ class FakeFurBSDF:
         self.m_use_geometry = bool(geometry)
         self.m_multiple_scattering = bool(props.get('multiple_scattering',
                                                     DEFAULT_MULTIPLE_SCATTERING))
+        self.m_hair_shadow = props.get('hair_shadow', DEFAULT_HAIR_SHADOW)
+        check_hair_shadow(self.m_hair_shadow)
         # the fur layer past the skin: grown by the loaders (fakefur_mi.layer), which
         # call mark_layer_grown; a later change of its height is warned about once
         self.m_shell = bool(props.get('shell', False))
@@ -644,6 +653,7 @@ class FakeFurBSDF:
             p.hair_area = tx['hair_area'].eval_1(si, active)
         p.hair_count = self.m_hair_count[0] if self.m_scalar else self.m_hair_count
         p.multiple_scattering = self.m_multiple_scattering
+        p.depth_shadow = self.m_hair_shadow == 'depth'
         p.tangent = self._tangent(si, active)
         self._skin_shape(p, si, active)
         if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
@@ -791,6 +801,7 @@ class FakeFurBSDF:
         tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
         lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
                   f'  multiple_scattering = {self.m_multiple_scattering}',
+                  f'  hair_shadow = {self.m_hair_shadow}',
                   f'  shell = {self.m_shell}', f'  hybrid = {self.m_hybrid}',
                   f'  hair_count = {self.m_hair_count}']
         return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'

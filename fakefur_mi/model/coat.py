@@ -11,9 +11,10 @@ import drjit as dr
 
 from . import curved, multiple
 from . import fibre as fibre_hair
-from .core import (INV_PI, HairGeometry, cone_pdf, coverage, f_dir, f_surface,
-                   hair_shadow, lambda_skin, opacity, psi_diffuse, psi_specular,
-                   sample_cone, square_to_cosine_hemisphere)
+from .core import (INV_PI, HairGeometry, cone_pdf, correlated_shadow, coverage,
+                   depth_shadow, f_dir, f_surface, hair_shadow, lambda_skin, opacity,
+                   psi_diffuse, psi_diffuse_fibre, psi_specular, sample_cone, skin_overlap,
+                   square_to_cosine_hemisphere, strip_width)
 from .split import with_density
 
 
@@ -34,46 +35,92 @@ def fur_opacity(v, p):
 STRAND_SHADOW_MIN = 0.1
 
 
-def split_shadow(e, l, p):
+def strip_scale(p):
+    """c of :func:`~fakefur_mi.model.core.strip_width` for the coat ``p``, or None where
+    the coat gives no hair width (``hair_area`` alone: the paths taken as independent)."""
+    if p.length is None:
+        return None
+    return strip_width(p.density, p.length, p.radius_base, p.radius_tip, p.tangent.z)
+
+
+def coat_shadow(p, x_e, x_l, geo):
+    """The light that reaches the hair seen from E (x_e, x_l: the coat's x(E), x(L);
+    geo: the HairGeometry of T, L, E, whose kappa and sin_phi place E and L about T):
+    at its depth in the coat,
+    the light's path through the view's hair-free strip where the coat gives the hair's
+    width (p.depth_shadow, :func:`~fakefur_mi.model.core.correlated_shadow`), or
+    Goldman's 1 - s alpha(L)."""
+    if not p.depth_shadow:
+        return hair_shadow(p.shadow, opacity(x_l, p.hair_count))
+    c = strip_scale(p)
+    if c is None:
+        return depth_shadow(p.shadow, x_e, x_l, p.hair_count)
+    return correlated_shadow(p.shadow, x_e, x_l, geo.kappa, geo.sin_phi, c, p.hair_count)
+
+
+def skin_light(p, x_e, x_l, geo):
+    """1 - alpha(L), the light that reaches the skin, times e^ov where the light's path
+    from the skin point runs through the view's strip (p.depth_shadow and the hair's
+    width, :func:`~fakefur_mi.model.core.skin_overlap`)."""
+    through = 1.0 - opacity(x_l, p.hair_count)
+    c = strip_scale(p) if p.depth_shadow else None
+    if c is None:
+        return through
+    return through * dr.exp(skin_overlap(x_e, x_l, geo.kappa, geo.sin_phi, c))
+
+
+def split_shadow(e, l, p, geo):
     """(p along E, p along L, the reference hair's shadow) of a coat split with
     strands (p.lod, a :class:`fakefur_mi.model.split.Share`): the fake fur takes its own share of the density
     along each path; the strands' shadow reaches the skin point through the
     integrator's shadow ray, exp(-x_s(L)) in expectation (x_s = x(L) - x_fake(L)),
-    while Goldman's hair is in the layer and sees 1 - s alpha(L) of the full coat: so
-    the hair's shadow is that over exp(-x_s(L)) (at least STRAND_SHADOW_MIN)."""
+    while the hair is in the layer and sees the full coat's shadow (:func:`coat_shadow`):
+    so the hair's shadow is that over exp(-x_s(L)) (at least STRAND_SHADOW_MIN)."""
     p_e = with_density(p, p.lod.fake(e))
     p_l = with_density(p, p.lod.fake(l))
-    x_full = fur_coverage(l, with_density(p, p.lod.density))
+    p_full = with_density(p, p.lod.density)
+    x_full = fur_coverage(l, p_full)
     x_fake = fur_coverage(l, p_l)
     strands = dr.maximum(dr.exp(-dr.maximum(x_full - x_fake, 0.0)), STRAND_SHADOW_MIN)
-    return p_e, p_l, hair_shadow(p.shadow, opacity(x_full, p.hair_count)) / strands
+    return p_e, p_l, coat_shadow(p_full, fur_coverage(e, p_full), x_full, geo) / strands
 
 
 def eval_lobes(e, l, p):
     """(diffuse, glossy) parts of eval(E, L) = BSDF * cos, for E.z, L.z > 0.
 
-    diffuse = alpha(E) (1 - s alpha(L)) f_dir f_surf psi_d + (1 - alpha(E)) lambda_skin
+    diffuse = alpha(E) shadow f_dir f_surf psi_d + (1 - alpha(E)) lambda_skin
               [+ multiple_scattering(E, L), where p.multiple_scattering]
-    glossy  = alpha(E) (1 - s alpha(L)) f_dir f_surf psi_s
+    glossy  = alpha(E) shadow f_dir f_surf psi_s
+
+    shadow: :func:`coat_shadow`; psi_d the fibre's half where the coat has multiple
+    scattering (the other half goes down into the coat, and the term brings it back).
     """
     t = p.tangent
+    geo = HairGeometry(t, l, e)
     if p.lod is None:
         p_e = p
-        alpha_l = fur_opacity(l, p)
-        shadow = hair_shadow(p.shadow, alpha_l)
+        x_e = fur_coverage(e, p)
+        x_l = fur_coverage(l, p)
+        shadow = coat_shadow(p, x_e, x_l, geo)
     else:  # split with strands (fakefur_mi.lod)
-        p_e, p_l, shadow = split_shadow(e, l, p)
-        alpha_l = fur_opacity(l, p_l)
-    alpha_e = fur_opacity(e, p_e)
-    geo = HairGeometry(t, l, e)
+        p_e, p_l, shadow = split_shadow(e, l, p, geo)
+        x_e = fur_coverage(e, p_e)
+        x_l = fur_coverage(l, p_l)
+    alpha_e = opacity(x_e, p.hair_count)
+    skin = skin_light(p, x_e, x_l, geo)
     hair = (alpha_e * shadow
             * f_dir(geo.kappa, p.reflect, p.transmit)
             * f_surface(l.z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max))
-    diffuse = (psi_diffuse(p.kd, p.hair_color, geo.s_tl) * hair
-               + lambda_skin(p.kd_skin, p.skin_color, alpha_l, l.z) * (1.0 - alpha_e))
-    glossy = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent) * hair
+    # with the term on, the fibre's diffuse half: the other goes down into the coat, and
+    # the term brings back what of it leaves
+    psi_d = (psi_diffuse_fibre if p.multiple_scattering else psi_diffuse)(
+        p.kd, p.hair_color, geo.s_tl)
+    psi_s = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent)
+    diffuse = (psi_d * hair
+               + lambda_skin(p.kd_skin, p.skin_color, 1.0 - skin, l.z) * (1.0 - alpha_e))
+    glossy = psi_s * hair
     if p.multiple_scattering:
-        diffuse = diffuse + multiple.multiple_scattering(e, l, p_e, alpha_e)
+        diffuse = diffuse + multiple.multiple_scattering(e, l, p_e, alpha_e, x_e)
     return diffuse, glossy
 
 
@@ -98,20 +145,22 @@ def specular_probability(e, p):
 
     Proportional to the lobes' albedos (colour means): alpha(E) K_s C_p for the
     highlight, alpha(E) K_d C_h + (1 - alpha(E)) K_skin C_s for the rest; with multiple
-    scattering on, each as shadowed (times H_s(E), H_d and S of the coat's quadratures
-    with unit weights) and the multiple scattering's albedo (1 - E(E)) C_ms added.
+    scattering on, each as shadowed (times g_s(E), h_1 / 2 and S of the coat's
+    quadratures) and the multiple scattering's albedo M(E) added.
     """
-    alpha_e = fur_opacity(e, p)
+    x_e = fur_coverage(e, p)
+    alpha_e = opacity(x_e, p.hair_count)
     w_s = alpha_e * p.ks * dr.mean(p.specular_color)
     w_d = alpha_e * p.kd * dr.mean(p.hair_color)
     w_skin = (1.0 - alpha_e) * p.kd_skin * dr.mean(p.skin_color)
     if p.multiple_scattering:
         # the multiple-scattering term has the coat's quadratures at hand (the kernel
-        # computes them once): the lobes' albedos as shadowed, and its own
-        s_skin, h_d, _ = multiple.coat_quadrature(p, 1.0)
-        w_s = w_s * multiple.coat_highlight(e, p, 1.0)
-        w_d = (w_d * h_d + w_skin * s_skin
-               + dr.mean(multiple.multiple_scattering_albedo(e, p, alpha_e)))
+        # computes them once): the lobes' albedos as shadowed (the fibre's diffuse
+        # half), and its own
+        s_skin, h_1, _, _ = multiple.coat_quadrature(p, x_e)
+        w_s = w_s * multiple.coat_highlight(e, p, x_e)
+        w_d = (w_d * (0.5 * h_1) + w_skin * s_skin
+               + dr.mean(multiple.multiple_scattering_albedo(e, p, alpha_e, x_e)))
     else:
         w_d = w_d + w_skin
     total = w_s + w_d

@@ -32,6 +32,9 @@ INV_PI = 1.0 / math.pi
 TWO_OVER_PI2 = 2.0 / (math.pi * math.pi)
 
 
+INV_PI2 = 1.0 / (math.pi * math.pi)
+
+
 SQRT_PI = math.sqrt(math.pi)
 
 
@@ -169,6 +172,13 @@ def opacity(x, hair_count):
     return -expm1(z)
 
 
+def opacity_ratio(x, hair_count):
+    """q(x) = alpha(x) / x, 1 at x = 0: the mean transmittance e^-(x u) of a hair at a
+    depth u uniform in the coat (n = 0), and its binomial twin (n >= 1)."""
+    small = x <= TINY
+    return dr.select(small, 1.0, opacity(x, hair_count) / dr.select(small, 1.0, x))
+
+
 def opacity_from(v, t, density, area, hair_count):
     """alpha(V) of MODEL.md; 1 for V.z <= 0 (the grazing limit) unless x = 0."""
     return opacity(coverage(v, t, density, area), hair_count)
@@ -185,6 +195,8 @@ class HairGeometry:
 
     c_tl = T.L, c_te = T.E, s_tl = |T x L|, s_te = |T x E|,
     kappa = cos of the angle between T x L and T x E (0 where undefined),
+    sin_phi = |sin| of that angle, |L . (E x T)| / (|T x L| |T x E|), taken from the
+    determinant (accurate where the angle is small, as 1 - kappa^2 is not in float32),
     cone = cos of the angle from E to the mirror cone of L.
     """
 
@@ -199,6 +211,8 @@ class HairGeometry:
         ok = ss > EPS * EPS
         self.kappa = dr.select(ok, dr.clip(dr.dot(txl, txe) / dr.select(ok, ss, 1.0),
                                            -1.0, 1.0), 0.0)
+        self.sin_phi = dr.select(ok, dr.minimum(dr.abs(dr.dot(l, dr.cross(e, t)))
+                                                / dr.select(ok, ss, 1.0), 1.0), 1.0)
         self.cone = dr.clip(ss - self.c_tl * self.c_te, -1.0, 1.0)
 
 
@@ -228,6 +242,12 @@ def cone_lobe(cone, p):
     return dr.select(pos, lobe, 0.0) / (2.0 * math.pi * cos_power_integral(p))
 
 
+def psi_diffuse_fibre(kd, hair_color, s_tl):
+    """The same lobe as a fibre: K_d C_h |T x L| / pi^2, half the light up (albedo
+    K_d C_h over the sphere): the coat's hair with multiple scattering on."""
+    return hair_color * (kd * s_tl * INV_PI2)
+
+
 def psi_specular(ks, specular_color, cone, p):
     """K_s C_p max(0, cone)^p / (2 pi B(p))."""
     return specular_color * (ks * cone_lobe(cone, p))
@@ -242,6 +262,89 @@ def psi_specular(ks, specular_color, cone, p):
 def hair_shadow(shadow, alpha_l):
     """1 - s alpha(L): the light that reaches the reference hair."""
     return 1.0 - shadow * alpha_l
+
+
+def depth_shadow(shadow, x_e, x_l, hair_count):
+    """The light that reaches the first hair seen along E, at its depth in the coat:
+    q(x_E + 2 s x_L) / q(x_E), q = :func:`opacity_ratio` (docs/MODEL.md, "The shadow at
+    depth"). The first hair lies at a depth u (a fraction of the coat's) with density
+    x_E e^(-x_E u) / alpha(E), and the light reaches it through e^(-x_L u); s = 1/2 is
+    that exactly, and 1 - s x_L, Goldman's, where the coat is sparse."""
+    y = 2.0 * shadow * x_l
+    return opacity_ratio(x_e + y, hair_count) / opacity_ratio(x_e, hair_count)
+
+
+# Gauss-Legendre on [0, 1] (nodes, weights summing to 1): the first hair's depth where
+# the view's and the light's paths through the coat run together (view_overlap)
+_GL4 = ((0.0694318442029737, 0.1739274225687269), (0.3300094782075719, 0.3260725774312731),
+        (0.6699905217924281, 0.3260725774312731), (0.9305681557970263, 0.1739274225687269))
+
+
+def strip_width(density, length, radius_base, radius_tip, t_z):
+    """c = D w^2 / T.N, w = r_b + r_t the hair's mean width: the optical depth along a
+    path over which the view's and the light's strips, parting at the angle phi about
+    the hair, stay together, times sin(phi) (docs/MODEL.md, "View and light through the
+    same hairs"); T.N at least LAYER_TZ_MIN."""
+    w = radius_base + radius_tip
+    return density * w * w / dr.maximum(t_z, LAYER_TZ_MIN)
+
+
+def view_overlap(x_e, x_l, kappa, s_phi, c):
+    """(mu, reach): where E and L lie on the same side about the hair (kappa = cos phi >
+    0, phi the angle between the paths projected along T), the light's path from a
+    point of the view's runs in the view's hair-free strip for an optical depth
+    mu u = min(x_L, x_E / kappa) u from the first hair's depth u (to the coat's top),
+    until the strips part: they share max(0, 1 - tau sin(phi) / c) of the light's strip
+    at its optical depth tau, none past reach = c / sin(phi)."""
+    same = kappa > EPS
+    mu = dr.select(same, dr.minimum(x_l, x_e / dr.select(same, kappa, 1.0)), 0.0)
+    reach = c / dr.maximum(s_phi, 1e-6)
+    return mu, reach
+
+
+def correlated_shadow(shadow, x_e, x_l, kappa, s_phi, c, hair_count):
+    """The shadow at depth (:func:`depth_shadow`) where the light's path runs through
+    the view's hair-free strip (:func:`view_overlap`; c = 0: none): the light's
+    optical depth from depth u is x_L u less the strips' overlap, ov(u) = m - m^2
+    sin(phi) / (2 c), m = min(mu u, reach), so that the first hair's mean transmittance
+
+        int_0^1 x_E e^(-x_E u) e^(-2 s (x_L u - ov(u))) du / alpha(E)
+
+    takes, up to the depth u_1 = min(1, reach / mu) where the strips part, the exponent
+    A u + beta u^2 (A = x_E + y - 2 s mu, beta = s mu^2 sin(phi) / c) by 4-point
+    Gauss-Legendre in 1 - e^(-A u), and past it e^(-(x_E + y) u + s reach) exactly.
+    Returned as depth_shadow times the ratio of that to the independent paths' (both
+    Poisson), so that hair_count keeps its binomial form; 1x where nothing overlaps."""
+    base = depth_shadow(shadow, x_e, x_l, hair_count)
+    mu, reach = view_overlap(x_e, x_l, kappa, s_phi, c)
+    y = 2.0 * shadow * x_l
+    total = x_e + y
+    u1 = dr.minimum(1.0, reach / dr.maximum(mu, TINY))
+    a = dr.maximum(total - 2.0 * shadow * mu, 0.0)
+    m = dr.minimum(mu, 1e15)
+    beta = dr.minimum(shadow * m * m * s_phi / dr.maximum(c, TINY), 1e30)
+    au = a * u1
+    near = 0.0
+    for node, weight in _GL4:
+        v = -expm1(-au) * node                     # 1 - e^(-A u) at the node
+        u = dr.select(au > 1e-3, -log1p(-v) / dr.select(au > 1e-3, a, 1.0), u1 * node)
+        near = near + weight * dr.exp(-beta * u * u)
+    near = near * u1 * opacity_ratio(au, 0.0)      # int_0^u1 e^(-A u - beta u^2) du
+    rest = 1.0 - u1
+    past = dr.select(rest > 0.0, dr.exp(dr.minimum(shadow * reach - total * u1, 0.0))
+                     * rest * opacity_ratio(total * rest, 0.0), 0.0)
+    gain = (near + past) / opacity_ratio(total, 0.0)
+    return base * dr.maximum(gain, 1.0)
+
+
+def skin_overlap(x_e, x_l, kappa, s_phi, c):
+    """The optical depth by which the light's path from the skin point runs through the
+    view's strip, the view having reached the skin (:func:`view_overlap` at u = 1):
+    ov = m - m^2 sin(phi) / (2 c), m = min(mu, reach); the skin's shadow is then
+    (1 - alpha(L)) e^ov."""
+    mu, reach = view_overlap(x_e, x_l, kappa, s_phi, c)
+    m = dr.minimum(mu, reach)
+    return dr.clip(m - 0.5 * m * m * s_phi / dr.maximum(c, TINY), 0.0, x_l)
 
 
 def lambda_skin(kd_skin, skin_color, alpha_l, l_z):
@@ -367,6 +470,7 @@ class FurParams:
     hair_area: Float = None           # A_h
     hair_count: Float = None          # n_i (0: the n -> infinity limit)
     shadow: Float = None              # s
+    depth_shadow: bool = False        # the hair's shadow at its depth (False: Goldman's)
     reflect: Float = None             # rho_r
     transmit: Float = None            # rho_t
     surface_attenuation: Float = None   # d

@@ -9,7 +9,9 @@ import math
 
 import drjit as dr
 
-from .core import EPS, INV_PI, cos_power_integral, f_surface, opacity
+from . import curved
+from .core import (EPS, INV_PI, LAYER_TZ_MIN, cos_power_integral, coverage, depth_shadow, f_surface, opacity,
+                   opacity_ratio)
 
 
 # Quadrature of the hemisphere: a product rule, Gauss-Legendre in z = cos(theta) (its
@@ -74,36 +76,85 @@ def white_weights(p):
     return dr.select(ok, p.kd * inv, 0.5), dr.select(ok, p.ks * inv, 0.5)
 
 
-def coat_quadrature(p, kd_w):
-    """(S, H_d, mean_alpha): the direction-independent integrals of the white coat.
+def path_ratio(q, p):
+    """Over curved skin (p.curvature), how much sooner the path from the skin along q
+    leaves the layer than over flat skin: rise(q.z, kappa_q, top) q.z / top
+    (:mod:`fakefur_mi.model.curved`), by which the rule's x(q) is scaled; None over flat
+    skin. (The hairs' climb and thinning, which curved_coverage counts too, are left
+    out: the rule's directions need the cheap part.)"""
+    if p.curvature is None:
+        return None
+    k = p.curvature
+    tz = dr.maximum(p.tangent.z, LAYER_TZ_MIN)
+    top = curved.height(tz, dr.maximum(curved.normal_curvature(p.tangent, k), 0.0),
+                        p.length)
+    kappa = dr.maximum(curved.normal_curvature(q, k), 0.0)
+    c = dr.maximum(q.z, EPS)
+    return curved.rise(c, kappa, top) * c / dr.maximum(top, 1e-30)
 
-    S = int (1 - alpha(L)) L.z / pi  (the skin's albedo under the coat),
-    H_d = K_d^w int (1 - s alpha(L)) f_surf(L.z) |T x L| 2 / pi^2  (the hair's diffuse,
-          as a ratio to the quadrature of the same integral without the shadowing),
-    mean_alpha = 1 - S (the coat's cosine-weighted opacity).
+
+def coat_quadrature(p, x_e):
+    """(S, h_1, h_u, d_1): the white coat's integrals over the hemisphere of L
+    (docs/MODEL.md, "Multiple scattering"), ``x_e`` the coat's x(E):
+
+    S   = int (1 - alpha(L)) L.z / pi            (the skin's albedo under the coat),
+    h_1 = int shadow(E, L) f_surf(L.z) |T x L| / int |T x L|   (the up half of the first
+          hair seen from E: what reaches the top of the coat from its depth),
+    h_u = the same for a hair at a depth uniform in the coat (the chain's later hairs),
+    d_1 = the first hair's down half: what reaches the skin from its depth.
+
+    Each as a ratio to the same rule applied to int |T x L|, so that it is exact where
+    nothing shadows the hair. With Goldman's shadow (``p.depth_shadow`` False) the hair
+    has no depth: h_1 = h_u = d_1 = int (1 - s alpha(L)) f_surf |T x L| / int |T x L|.
     """
     t = p.tangent
     x0 = p.density * p.hair_area
     s_acc = 0.0
-    h_acc = 0.0
+    h1_acc = 0.0
+    hu_acc = 0.0
+    d1_acc = 0.0
     w_acc = 0.0
+    if p.depth_shadow:
+        # the first hair's depth u has the density x_E e^(-x_E u) / alpha(E); from there
+        # the skin is e^(-y (1 - u)) away along -L (y = 2 s x(L)): the mean is
+        # e^(-min(x_E, y)) q(|x_E - y|) / q(x_E) (Poisson, q = opacity_ratio)
+        q_e = opacity_ratio(x_e, 0.0)
     for q, wq in quadrature(t):
         s_tl = dr.norm(dr.cross(t, q))
-        a = opacity(x0 * s_tl / q.z, p.hair_count)
+        x_l = x0 * s_tl / q.z
+        ratio = path_ratio(q, p)
+        if ratio is not None:
+            x_l = x_l * ratio
+        a = opacity(x_l, p.hair_count)
         s_acc = s_acc + (wq * q.z) * a
-        h_acc = h_acc + wq * (1.0 - p.shadow * a) * s_tl * f_surface(
-            q.z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)
-        w_acc = w_acc + wq * s_tl
-    mean_alpha = 2.0 * s_acc  # int alpha L.z / pi = 2 sum w alpha z
-    # H_d as a ratio to the same quadrature of int |T x L| 2 / pi^2 = 1: exact where
-    # nothing shadows the hair, whatever the points
-    h_d = kd_w * h_acc / dr.maximum(w_acc, EPS)
-    return 1.0 - mean_alpha, h_d, mean_alpha
+        w_t = wq * s_tl
+        # f_surf darkens the light that reaches a hair, not the light that leaves it
+        w_f = w_t * f_surface(q.z, p.surface_attenuation, p.surface_cos_min,
+                              p.surface_cos_max)
+        if p.depth_shadow:
+            y = 2.0 * p.shadow * x_l
+            h1_acc = h1_acc + w_f * depth_shadow(p.shadow, x_e, x_l, p.hair_count)
+            hu_acc = hu_acc + w_t * opacity_ratio(y, p.hair_count)
+            down = (dr.exp(-dr.minimum(x_e, y)) * opacity_ratio(dr.abs(x_e - y), 0.0)
+                    / q_e)
+            d1_acc = d1_acc + w_t * dr.minimum(down, 1.0)
+        else:
+            h1_acc = h1_acc + w_f * (1.0 - p.shadow * a)
+            hu_acc = hu_acc + w_t * (1.0 - p.shadow * a)
+        w_acc = w_acc + w_t
+    s_skin = 1.0 - 2.0 * s_acc  # int alpha L.z / pi = 2 sum w alpha z
+    inv_w = 1.0 / dr.maximum(w_acc, EPS)
+    h_u = hu_acc * inv_w
+    if not p.depth_shadow:
+        return s_skin, h1_acc * inv_w, h_u, h_u
+    return s_skin, h1_acc * inv_w, h_u, d1_acc * inv_w
 
 
-def coat_highlight(v, p, ks_w):
-    """H_s(V) = K_s^w int (1 - s alpha(L)) f_surf(L.z) psi_s(V, L) / K_s: the white
-    highlight's albedo, over its cone (offset beta, azimuth above the horizon)."""
+def coat_highlight(v, p, x_v):
+    """g_s(V) = int shadow(V, L) f_surf(L.z) psi_s(V, L) / (K_s C_p) dL: the white
+    highlight's albedo as shadowed, over its cone (offset beta, azimuth above the
+    horizon); shadow(V, L) at the hair's depth (``x_v`` = x(V), ``p.depth_shadow``) or
+    Goldman's 1 - s alpha(L)."""
     t = p.tangent
     x0 = p.density * p.hair_area
     c_tv = dr.dot(t, v)
@@ -112,6 +163,7 @@ def coat_highlight(v, p, ks_w):
     theta_v = dr.atan2(s_tv, c_tv)           # V's angle from T
     theta_t = dr.atan2(r_t, t.z)             # T's angle from N
     reach = MS_BETA_SIGMAS * dr.rsqrt(p.exponent + 2.0)
+    inv_b = 1.0 / cos_power_integral(p.exponent)
     # theta_L = pi - theta_V - beta in [0, pi]; the cone's top, at theta_L - theta_T from
     # N, above the skin
     lo = dr.maximum(dr.maximum(-0.5 * math.pi, -reach),
@@ -119,7 +171,6 @@ def coat_highlight(v, p, ks_w):
     hi = dr.minimum(dr.minimum(0.5 * math.pi, reach),
                     dr.minimum(1.5 * math.pi - theta_v - theta_t, math.pi - theta_v))
     span = dr.maximum(hi - lo, 0.0)
-    inv_b = 1.0 / cos_power_integral(p.exponent)
     total = 0.0
     for node, wb in MS_BETA:
         beta = lo + span * (0.5 + 0.5 * node)
@@ -146,55 +197,60 @@ def coat_highlight(v, p, ks_w):
                                                                MS_PHI_EDGE)):
             for node_p, wp in nodes:
                 z = dr.maximum(mu + rho * dr.cos(start + width * (0.5 + 0.5 * node_p)), EPS)
-                a = opacity(x0 * s_l / z, p.hair_count)
-                arc = arc + (0.5 * wp) * width * (1.0 - p.shadow * a) * f_surface(
+                x_l = x0 * s_l / z
+                shadow = (depth_shadow(p.shadow, x_v, x_l, p.hair_count) if p.depth_shadow
+                          else 1.0 - p.shadow * opacity(x_l, p.hair_count))
+                arc = arc + (0.5 * wp) * width * shadow * f_surface(
                     z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)
         total = total + lobe * s_l * arc * (1.0 / math.pi)
-    return ks_w * total
+    return total
 
 
-def multiple_scattering(e, l, p, alpha_e):
+def multiple_scattering(e, l, p, alpha_e, x_e):
     """The light the single-scattering model misses, back as multiply scattered light:
     M(E) L.z / pi (:func:`multiple_scattering_albedo` times L.z / pi)."""
-    return multiple_scattering_albedo(e, p, alpha_e) * (dr.maximum(l.z, 0.0) * INV_PI)
+    return multiple_scattering_albedo(e, p, alpha_e, x_e) * (dr.maximum(l.z, 0.0) * INV_PI)
 
 
-def multiple_scattering_albedo(e, p, alpha_e):
-    """M(E) = max(0, A(E) - E_1(E)): the coat's albedo from the chain of bounces
-    between hair and skin (:func:`bounce_deficits`),
-
-        A(E) = alpha(E) a_h (e/2 + h/2 R_K + (1 - e/2 - h/2) R_H) + (1 - alpha(E)) R_K,
-
-    e = K_d^w h + K_s^w g_s(E) the white hair's escape seen from E, less the
-    single-scattering model's own coloured albedo E_1(E) by the same integrals
-    (``alpha_e`` is alpha(E)). For the white coat A = 1 and E_1 = E(E): M = 1 - E(E),
-    what single scattering loses."""
-    return multiple_scattering_series(e, p, alpha_e)[0]
+def multiple_scattering_albedo(e, p, alpha_e, x_e):
+    """M(E): the coat's albedo from the chain of bounces between hair and skin, less
+    what the coat's single scattering returns (:func:`multiple_scattering_series`)."""
+    return multiple_scattering_series(e, p, alpha_e, x_e)[0]
 
 
-def multiple_scattering_series(e, p, alpha_e):
-    """(M(E), 1 - E(E)): the multiple-scattering albedo (:func:`multiple_scattering_albedo`)
-    and what the white coat's single scattering loses, whose ratio colours the light
-    that the fur layer's single scattering loses.
+def multiple_scattering_series(e, p, alpha_e, x_e):
+    """(M(E), 1 - E(E)): the multiple-scattering albedo and what the white coat's single
+    scattering loses, whose ratio colours the light that the fur layer's single
+    scattering loses (``alpha_e``, ``x_e``: alpha(E) and x(E)).
 
-    M = A(E) - E_1(E), written without its cancellation: the hair's part as its
-    coloured single-scattering loss less what the chain's deficits 1 - R_H, 1 - R_K
-    keep back, the skin's as a_s (1 - S) R_H, so that float32 keeps M's digits where
-    it is small against A and E_1."""
+    The first hair seen from E (a fibre: half its diffuse light up, whose h_1 leaves;
+    its highlight's g_s(E) leaves) keeps back L_1 = f (K_d C_h (1 - h_1/2) + K_s C_p
+    (1 - g_s)) of its single scattering; of the white hair's share 1 - e_1 that it keeps
+    back (e_1 = K_d^w h_1/2 + K_s^w g_s) the down half's d_1/2 reaches the skin, the rest
+    a hair. Then R_K, R_H (:func:`bounce_deficits`) with the later hairs' h_u:
+
+        M = alpha(E) L_1 (sigma_1 R_K + (1 - sigma_1) R_H) + (1 - alpha(E)) a_s (1 - S) R_H,
+        sigma_1 = (d_1 / 2) / (1 - e_1),
+
+    a sum of terms >= 0 (no cancellation in float32). For the white coat it is
+    alpha(E) (1 - e_1) + (1 - alpha(E)) (1 - S) = 1 - E(E): what single scattering loses."""
     kd_w, ks_w = white_weights(p)
-    s_skin, h, _ = coat_quadrature(p, 1.0)
-    g_s = coat_highlight(e, p, 1.0)
-    escape = kd_w * h + ks_w * g_s          # e: the white hair's escape seen from E
+    s_skin, h_1, h_u, d_1 = coat_quadrature(p, x_e)
+    g_s = coat_highlight(e, p, x_e)
+    escape = kd_w * (0.5 * h_1) + ks_w * g_s   # e_1: the white first hair's escape
     lost = dr.clip(1.0 - (alpha_e * escape + (1.0 - alpha_e) * s_skin), 0.0, 1.0)
     f_dir = 0.5 * (p.reflect + p.transmit)
     hair = (p.hair_color * p.kd + p.specular_color * p.ks) * f_dir
     a_h = dr.clip(hair, 0.0, 1.0)
     a_s = dr.clip(p.skin_color * p.kd_skin, 0.0, 1.0)
-    u_h, u_k = bounce_deficits(a_h, a_s, h, s_skin)
-    # a_h less E_1's hair part: the hair's coloured loss (less a_h's clip, if any)
-    hair_lost = (f_dir * (p.hair_color * (p.kd * (1.0 - h))
-                          + p.specular_color * (p.ks * (1.0 - g_s))) - (hair - a_h))
-    at_hair = hair_lost - a_h * (0.5 * h * u_k + (1.0 - 0.5 * escape - 0.5 * h) * u_h)
+    u_h, u_k = bounce_deficits(a_h, a_s, h_u, s_skin)
+    # L_1: the first hair's light that single scattering keeps back (less a_h's clip)
+    kept = dr.maximum(f_dir * (p.hair_color * (p.kd * (1.0 - 0.5 * h_1))
+                               + p.specular_color * (p.ks * (1.0 - g_s))) - (hair - a_h),
+                      0.0)
+    held = dr.maximum(1.0 - escape, EPS)
+    sigma_1 = dr.clip(0.5 * d_1 / held, 0.0, 1.0)
+    at_hair = kept * (sigma_1 * (1.0 - u_k) + (1.0 - sigma_1) * (1.0 - u_h))
     at_skin = a_s * (1.0 - s_skin) * (1.0 - u_h)
     return dr.maximum(alpha_e * at_hair + (1.0 - alpha_e) * at_skin, 0.0), lost
 
@@ -222,6 +278,8 @@ def hair_loss_colour(e, p):
     """The colour of the light that single scattering loses at a hair seen from E:
     M(E) / (1 - E(E)) with alpha(E) = 1 (:func:`multiple_scattering_series`), in
     [0, 1]; 1 for the white coat. The fur layer's outline, where the ray meets a hair,
-    colours the light its single scattering loses with it."""
-    m, lost = multiple_scattering_series(e, p, 1.0)
+    colours the light its single scattering loses with it (the hair's depth from x(E)
+    over flat skin)."""
+    m, lost = multiple_scattering_series(e, p, 1.0,
+                                         coverage(e, p.tangent, p.density, p.hair_area))
     return dr.clip(m / dr.maximum(lost, 1e-6), 0.0, 1.0)
