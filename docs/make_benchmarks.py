@@ -113,6 +113,11 @@ BENCHMARKS = {
         Benchmark('validation/curved_skin.py', 'Flat and curved skin against strands: '
                   'interior luminance, alpha(E) and the light side ray by ray',
                   'about 10 min (estimated)', ('curved_skin.md',)),
+        Benchmark('validation/matrix.py', 'The validation matrix: fake fur against strands '
+                  'on a flat patch from D A_h 0.1 to 15, three hair elevations, a sky and '
+                  'three directional lights, five coats; single scattering (the shadow at '
+                  'depth and Goldman\'s) and all bounces', 'about 15 min (measured)',
+                  ('validation_matrix.md', 'validation_matrix.png')),
     ],
     'Investigations': [
         Benchmark('investigations/layer_cost.py', 'The layer\'s cost per sample against fake '
