@@ -4,7 +4,9 @@
   the case study's lights, the parameter swept left to right;
 - ``figures.png``: the case study's Figures 4, 5 and 6 (``fakefur figures``);
 - ``turntable.gif`` / ``turntable_sheet.png``: Figure 4 with a full coat, orbited;
-- ``closeup.png``, ``backlit.png``: the two scenes beyond the case study.
+- ``closeup.png``, ``backlit.png``: the two scenes beyond the case study;
+- ``comb.png``: combing a third-party mesh; ``spread.png``: the spread of hair
+  directions on it, beside the hybrid.
 
     .venv/bin/python docs/make_images.py [--spp 64] [--only strips|scenes]
 """
@@ -58,6 +60,8 @@ STRIPS = [
      [('local (1, 1, 3)', {'tangent': (1, 1, 3)})]
      + [(f'world {t}', {'tangent': t, 'tangent_space': 'world'})
         for t in ((0, 1, 0.3), (1, 0, 0.3), (0, -1, 0.3))]),
+    ('spread', 'spread sigma: the hairs\' directions about T, degrees (ks 1, D = 8)',
+     sweep('spread', (0.0, 5.0, 10.0, 20.0, 30.0), D=8.0, ks=1.0)),
     ('hair_color', 'hair_color C_h: the fur of figures 4, 5, 6 (D = 8)',
      [(f'sRGB {c}', {'D': 8.0, 'hair_color': c}) for c in (F4, F5, F6)]),
     ('skin_color', 'skin_color C_s: the skin of figures 4 and 5 (D = 1)',
@@ -169,10 +173,46 @@ def make_comb(mi, spp):
     print('wrote comb.png')
 
 
+def make_spread(mi, spp):
+    """The spread of hair directions on a third-party mesh (tests/data/cow.obj, combed)
+    at mid range, a real coat's density (D A_h 3): fake fur with parallel hairs, with
+    hairs spread by 20 degrees, and the hybrid of the spread coat (strands where the
+    camera resolves them or sees the coat edge-on, grown with the same spread)."""
+    import fakefur_mi
+    from fakefur_mi.images import hstack, label_image, tonemap, write_png
+    cow = os.path.join(ROOT, 'tests', 'data', 'cow.obj')
+    T = mi.ScalarTransform4f
+    length, rb, rt = 0.03, 1e-4, 5e-5
+    fur = {'type': 'fakefur', 'density': 3.0 / (length * (rb + rt)), 'length': length,
+           'radius_base': rb, 'radius_tip': rt, 'tangent_space': 'comb',
+           'tangent': [0, 0, -1], 'lift': 20.0, 'ks': 0.6, 'exponent': 40.0,
+           'hair_color': {'type': 'rgb', 'value': [0.35, 0.22, 0.12]},
+           'skin_color': {'type': 'rgb', 'value': [0.9, 0.6, 0.55]}}
+    panels = []
+    for text, bsdf in (('spread 0: one highlight, satin', fur),
+                       ('spread 20', dict(fur, spread=20.0)),
+                       ('spread 20, hybrid (strands near and edge-on)',
+                        dict(fur, spread=20.0, hybrid=True))):
+        scene = fakefur_mi.load_dict({
+            'type': 'scene', 'integrator': {'type': 'path', 'max_depth': 6},
+            'sensor': {'type': 'perspective', 'fov': 24,
+                       'to_world': T().look_at(origin=[2.2, 0.5, 0.9],
+                                               target=[0.1, 0.0, 0.1], up=[0, 1, 0]),
+                       'film': {'type': 'hdrfilm', 'width': 400, 'height': 300}},
+            'cow': {'type': 'obj', 'filename': cow, 'bsdf': bsdf},
+            'key': {'type': 'directional', 'direction': [-1, -0.6, -0.5],
+                    'irradiance': 0.3 * math.pi * 2},
+            'ambient': {'type': 'constant', 'radiance': 0.3}})
+        img = np.array(mi.render(scene, spp=spp))
+        panels.append(label_image(tonemap(img), [text], height=24))
+    write_png(os.path.join(OUT, 'spread.png'), hstack(panels))
+    print('wrote spread.png')
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--spp', type=int, default=64)
-    ap.add_argument('--only', choices=['strips', 'scenes', 'comb'])
+    ap.add_argument('--only', choices=['strips', 'scenes', 'comb', 'spread'])
     args = ap.parse_args()
     os.makedirs(OUT, exist_ok=True)
     import mitsuba as mi
@@ -184,6 +224,8 @@ def main():
         make_scenes(args.spp)
     if args.only in (None, 'comb'):
         make_comb(mi, args.spp)
+    if args.only in (None, 'spread'):
+        make_spread(mi, args.spp)
 
 
 if __name__ == '__main__':

@@ -305,6 +305,7 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
     # JIT variant of the same colour (the strands and the weights are numpy arrays)
     with mi.scoped_set_variant(jit_variant(mi)):
         full = S.grow(mi.load_dict(skin), density, length, rb, rt, seed=seed,
+                      spread=float(fur.get('spread', 0.0)),
                       **({} if tangent is None else {'tangent': tangent}))
         kept = kept_roots(cam, full, density, radius, seed, **kw)
     os.makedirs(workdir, exist_ok=True)
@@ -357,8 +358,10 @@ def _plan(scene, seed):
                                    ('density', 'length', 'radius_base', 'radius_tip'))
         radius = 0.5 * (rb + rt)
         kw = split_options(length)
+        # the coat's spread of hair directions: the strands grown with it
+        spread = _constant(coat, shape, 'spread') if coat.has_texture('spread') else 0.0
         full = S.grow(shape, density, length, rb, rt, seed=seed,
-                      direction=coat.hair_direction)
+                      direction=coat.hair_direction, spread=spread)
         plans.append((i, kept_roots(cam, full, density, radius, seed, **kw),
                       lod_texture(cam, density, radius, **kw)))
     return plans

@@ -42,6 +42,8 @@ FLOAT_PARAMS = {
     'surface_cos_min': Param(0.0, None, None, 'free', 'w_min <= w_max, N.L where that '
                              'darkening starts to fade'),
     'surface_cos_max': Param(0.25, None, None, 'free', 'w_max, N.L where it has faded'),
+    'spread': Param(0.0, 0.0, 30.0, 'free', 'sigma, degrees in [0, 30]: the spread of the '
+                    'hairs\' directions about the tangent (0: all along it)'),
     'lift': Param(20.0, 0.0, 90.0, 'free', 'degrees in [0, 90]: with tangent_space "comb", '
                   'the angle of the hair out of the skin'),
 }

@@ -12,6 +12,7 @@ into the same scene with strands over a Lambertian skin. ``hybrid_scene``
 where hairs are resolved or in silhouette, fake fur for the rest of the density.
 """
 
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -51,14 +52,41 @@ def strand_count(area, density, rng):
     return int(rng.poisson(density * area))
 
 
+def spread_directions(t, spread_degrees, rng, normals=None):
+    """Unit directions (N, 3) turned from ``t`` (N, 3, unit) by fakefur's ``spread``: von
+    Mises-Fisher about each, concentration 1 / sigma^2 (sigma in radians), drawn exactly
+    (the inverse CDF of T'.T, a uniform azimuth). A hair turned into the skin (``normals``
+    at the roots) is mirrored out of it: hairs do not grow inwards."""
+    if spread_degrees <= 0 or len(t) == 0:
+        return t
+    k = 1.0 / math.radians(spread_degrees) ** 2
+    u = rng.random(len(t))
+    w = 1.0 + np.log(u + (1.0 - u) * math.exp(-2.0 * k)) / k
+    phi = rng.random(len(t)) * (2.0 * math.pi)
+    t = t.astype(np.float64)
+    helper = np.where(np.abs(t[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    a = np.cross(t, helper)
+    a /= np.linalg.norm(a, axis=1)[:, None]
+    b = np.cross(t, a)
+    r = np.sqrt(np.maximum(1.0 - w * w, 0.0))
+    out = (w[:, None] * t + (r * np.cos(phi))[:, None] * a + (r * np.sin(phi))[:, None] * b)
+    if normals is not None:
+        n = normals.astype(np.float64)
+        inward = np.minimum(np.sum(out * n, axis=1), 0.0)
+        out = out - 2.0 * inward[:, None] * n
+    return (out / np.linalg.norm(out, axis=1)[:, None]).astype(np.float32)
+
+
 def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vertex_hair',
-         tangent=None, direction=None):
+         tangent=None, direction=None, spread=0.0):
     """Grow strands on ``mesh`` (a Mitsuba mesh in a JIT variant).
 
     The hair direction is the mesh attribute ``attribute`` (world space) or, if
     ``tangent`` is given, that constant vector in the local shading frame at the
     root (x along dp/du, z the normal), as fakefur's ``tangent_space=local``; or, if
     ``direction`` is given, ``direction(si)`` (world space; a coat's hair_direction).
+    ``spread`` (degrees, fakefur's): each hair turned from that direction by
+    :func:`spread_directions`.
     """
     import drjit as dr
     import mitsuba as mi
@@ -89,8 +117,10 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
         dr.eval(si.p, t)
         ok = np.array(si.is_valid())  # a root whose normal misses the shape is dropped
         roots.append(np.array(si.p, dtype=np.float32).T[ok])
-        tangents.append(np.array(t, dtype=np.float32).T[ok])
-        normals.append(np.array(si.sh_frame.n, dtype=np.float32).T[ok])
+        n_root = np.array(si.sh_frame.n, dtype=np.float32).T[ok]
+        tangents.append(spread_directions(np.array(t, dtype=np.float32).T[ok], spread, rng,
+                                          n_root))
+        normals.append(n_root)
     roots = np.concatenate(roots) if roots else np.zeros((0, 3), np.float32)
     tangents = np.concatenate(tangents) if tangents else np.zeros((0, 3), np.float32)
     normals = np.concatenate(normals) if normals else np.zeros((0, 3), np.float32)

@@ -54,7 +54,7 @@ SLIDER = {
     'hair_area': ('log', 0.001, 10.0), 'length': ('log', 0.01, 100.0),
     'radius_base': ('log', 1e-4, 1.0), 'radius_tip': ('log', 1e-4, 1.0),
     'surface_cos_min': ('linear', -1.0, 1.0), 'surface_cos_max': ('linear', -1.0, 1.0),
-    'lift': ('linear', 0.0, 90.0),
+    'lift': ('linear', 0.0, 90.0), 'spread': ('linear', 0.0, 30.0),
 }
 MAX_SIDE = 2048          # a film side the viewer takes at most (4 Mpixel: ~2 s a frame)
 MAX_SPP = 65536

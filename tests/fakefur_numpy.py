@@ -46,7 +46,7 @@ def alpha(v, t, prm):
                             divergence=prm.get('divergence'))
         return _opacity(x, prm['hair_count'])
     cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
-    sin_vt = np.sqrt(1.0 - cos_vt ** 2)
+    sin_vt = mean_sine(cos_vt, spread_d(prm))
     with np.errstate(divide='ignore', invalid='ignore'):
         x = prm['density'] * prm['hair_area'] * sin_vt / v[..., 2]
     n = prm['hair_count']
@@ -57,12 +57,39 @@ def alpha(v, t, prm):
     return np.where(v[..., 2] > 0, a, 1.0)
 
 
+def spread_d(prm):
+    """d = 1 - E[(T'.T)^2] of MODEL.md's spread (von Mises-Fisher, kappa = 1 / sigma^2):
+    2 sigma^2 (coth(1 / sigma^2) - sigma^2); None where the coat has none."""
+    if 'spread' not in prm:
+        return None
+    s2 = math.radians(prm['spread']) ** 2
+    if s2 == 0:
+        return 0.0
+    return 2 * s2 * (1 / math.tanh(1 / s2) - s2)
+
+
+def mean_sine(c, d):
+    """E|X x T'| over the spread d, X at cosine c from T (MODEL.md): the root of
+    s^2 + d (3 c^2 - 1) / 2 times 1 - A (1 - a d) (1 + b t + c t^2)^-e, t = s^2 / (d
+    (c^2)^f); sqrt(1 - c^2) for d None or 0."""
+    c = np.asarray(c, dtype=np.float64)
+    s2 = np.maximum(1 - c ** 2, 0.0)
+    if not d:
+        return np.sqrt(s2)
+    m2 = np.maximum(s2 + d * (1.5 * c ** 2 - 0.5), 0.0)
+    t = s2 / (d * np.maximum(c ** 2, 1e-6) ** 0.68990052)
+    ratio = 1 - (1 - math.sqrt(math.pi) / 2) * (1 - 0.73549265 * d) * (
+        1 + 0.26931737 * t + 0.33654377 * t * t) ** -0.45824306
+    return np.sqrt(m2) * ratio
+
+
 def coverage_x(v, t, prm):
-    """x(V) = D A_h |V x T| / V.z over flat skin (inf where V.z <= 0)."""
+    """x(V) = D A_h |V x T| / V.z over flat skin (inf where V.z <= 0); |V x T| its mean
+    over the hairs' spread where prm has one."""
     cos_vt = np.clip(_dot(v, t), -1.0, 1.0)
     with np.errstate(divide='ignore', invalid='ignore'):
         return np.where(v[..., 2] > 0, prm['density'] * prm['hair_area']
-                        * np.sqrt(1.0 - cos_vt ** 2) / v[..., 2], np.inf)
+                        * mean_sine(cos_vt, spread_d(prm)) / v[..., 2], np.inf)
 
 
 def shadow_at_depth(x_e, x_l, prm):
@@ -196,7 +223,7 @@ def curved_coverage(v, t, prm, kappa, k, nodes=4000, divergence=None):
                   + np.outer(sd, [0.0, 0.0, 1.0])) if tt > 1e-12 else np.tile([0.0, 0, 1], (nodes, 1))
         # t_here is in the local frame (x, y, N); v_loc in (u, w, N): bring it to (x, y, N)
         v_xyz = np.outer(v_loc[:, 0], u) + np.outer(v_loc[:, 1], w) + np.outer(v_loc[:, 2], [0, 0, 1.0])
-        sin_vt = np.linalg.norm(np.cross(v_xyz, t_here), axis=1)
+        sin_vt = mean_sine(np.sum(v_xyz * t_here, axis=1), spread_d(prm))
         rb, rt = prm['radius_base'], prm['radius_tip']
         taper = (rb + (rt - rb) * np.clip(at / length, 0, 1)) / (0.5 * (rb + rt))
         thin = 1.0 / (1.0 + 2 * mean * z + gauss * z * z)
@@ -216,8 +243,10 @@ def smoothstep(a, b, x):
     return t * t * (3 - 2 * t)
 
 
-def reference_hair(e, l, t, prm):
-    """(f_dir, psi_d, psi_s) of the reference hair with unit tangent t (MODEL.md 2b)."""
+def reference_hair(e, l, t, prm, spread=True):
+    """(f_dir, psi_d, psi_s) of the reference hair with unit tangent t (MODEL.md 2b);
+    averaged over the hairs' spread where prm has one (``spread``: the coat's hair,
+    not one strand's)."""
     c_tl, c_te = _dot(t, l), _dot(t, e)
     s_tl = np.sqrt(np.maximum(1 - c_tl ** 2, 0))
     s_te = np.sqrt(np.maximum(1 - c_te ** 2, 0))
@@ -226,10 +255,19 @@ def reference_hair(e, l, t, prm):
     kappa = np.where(s_tl * s_te > 1e-12, kappa, 0.0)
     fdir = (1 + kappa) / 2 * prm['reflect'] + (1 - kappa) / 2 * prm['transmit']
     ch, cp, p = np.asarray(prm['hair_color']), np.asarray(prm['specular_color']), prm['exponent']
-    psi_d = prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
+    d = spread_d(prm) if spread else None
     cone = -c_tl * c_te + s_tl * s_te
+    if d is not None:   # the hairs' spread: the mean |T' x L|, the widened highlight
+        s_tl = mean_sine(c_tl, d)
+        p = p / (1 + p * d * (1 + kappa))
+    psi_d = prm['kd'] * ch[None, :] * (s_tl * 2 / math.pi ** 2)[:, None]
     lobe = np.where(cone > 0, np.maximum(cone, 0) ** p, 0.0)  # 0^0 = 0 outside the lobe
-    psi_s = prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * beta_integral(p)))[:, None]
+    b_p = np.vectorize(beta_integral)(p) if np.ndim(p) else beta_integral(p)
+    psi_s = prm['ks'] * cp[None, :] * (lobe / (2 * math.pi * b_p))[:, None]
+    if d is not None:   # the widened lobe's integral back to its hairs' mean
+        with np.errstate(divide='ignore', invalid='ignore'):
+            gain = np.minimum(mean_sine(c_te, d) / np.maximum(s_te, 1e-7), 2.0)
+        psi_s = psi_s * (gain * np.exp(0.5 * d * (1 + kappa)))[:, None]
     return fdir, psi_d, psi_s
 
 
@@ -258,7 +296,12 @@ def eval_fakefur(e, l, prm, components=(True, True)):
             with np.errstate(divide='ignore', invalid='ignore'):
                 ss = np.sqrt((1 - c_tl ** 2) * (1 - c_te ** 2))
                 kap = (_dot(l, e) - c_tl * c_te) / ss
-                sphi = np.abs(_dot(l, np.cross(e, t[None, :]))) / ss
+                det = np.abs(_dot(l, np.cross(e, t[None, :])))
+                d = spread_d(prm)
+                if d is not None:   # the spread: the mean square over the hairs
+                    lxe = np.linalg.norm(np.cross(l, e), axis=1)
+                    det = np.sqrt(det ** 2 * (1 - 1.5 * d) + 0.5 * d * lxe ** 2)
+                sphi = det / ss
             ok = np.isfinite(kap) & (ss > 1e-12)
             kap = np.where(ok, np.clip(kap, -1, 1), 0.0)
             sphi = np.where(ok, np.clip(sphi, 0, 1), 1.0)
@@ -285,7 +328,7 @@ def eval_strand(e, l, t, prm):
     """fakefur_strand's eval: f_dir (psi_d + psi_s) of the reference hair with the
     strand's own tangent t, on the whole sphere (no f_surface, no shadows)."""
     t = np.asarray(t, dtype=np.float64)
-    fdir, psi_d, psi_s = reference_hair(e, l, t / np.linalg.norm(t), prm)
+    fdir, psi_d, psi_s = reference_hair(e, l, t / np.linalg.norm(t), prm, spread=False)
     return fdir[:, None] * (psi_d + psi_s)
 
 
@@ -394,7 +437,8 @@ def white_albedo_parts(v, t, prm):
     x0, n, s = prm['density'] * prm['hair_area'], prm['hair_count'], prm['shadow']
     depth = prm.get('hair_shadow', 'depth') == 'depth'
     q = quadrature_about(t)
-    s_tq = np.linalg.norm(np.cross(t[None, :], q), axis=1)
+    d = spread_d(prm)
+    s_tq = mean_sine(q @ t, d)
     x_q = x0 * s_tq / q[:, 2]
     if 'curvature_local' in prm:
         x_q = x_q * rule_path_ratio(q, t, prm)
@@ -428,7 +472,8 @@ def white_albedo_parts(v, t, prm):
     c_tv = v @ t
     s_tv = np.linalg.norm(np.cross(t[None, :], v), axis=1)
     th_v, th_t = np.arccos(np.clip(c_tv, -1, 1)), math.acos(min(max(t[2], -1.0), 1.0))
-    reach = 3.5 / math.sqrt(prm['exponent'] + 2)
+    p_s = prm['exponent'] if not d else prm['exponent'] / (1 + prm['exponent'] * d)
+    reach = 3.5 / math.sqrt(p_s + 2)
     lo = np.max([np.full(len(v), -min(math.pi / 2, reach)), math.pi / 2 - th_v - th_t, -th_v],
                 axis=0)
     hi = np.min([np.full(len(v), min(math.pi / 2, reach)), 1.5 * math.pi - th_v - th_t,
@@ -438,8 +483,7 @@ def white_albedo_parts(v, t, prm):
     for node, wb in MS_BETA:
         beta = lo + span * (0.5 + 0.5 * node)
         s_b, c_b = np.sin(beta), np.cos(beta)
-        lobe = 0.5 * wb * span * np.maximum(c_b, 0.0) ** prm['exponent'] / beta_integral(
-            prm['exponent'])
+        lobe = 0.5 * wb * span * np.maximum(c_b, 0.0) ** p_s / beta_integral(p_s)
         c_l = s_tv * s_b - c_tv * c_b          # theta_L = pi - theta_V - beta
         s_l = np.maximum(s_tv * c_b + c_tv * s_b, 0.0)
         mu, rho = c_l * t[2], s_l * math.sqrt(max(1 - t[2] ** 2, 0.0))
@@ -456,11 +500,14 @@ def white_albedo_parts(v, t, prm):
         for a0, a1, k in ((0.0, phi_c, 1), (phi_c, phi_max, 2)):
             for node_p, wp in zip(*np.polynomial.legendre.leggauss(k)):
                 z = np.maximum(mu + rho * np.cos(a0 + (a1 - a0) * (0.5 + 0.5 * node_p)), 1e-7)
-                x_l = x0 * s_l / z
+                x_l = x0 * (mean_sine(c_l, d) if d else s_l) / z
                 sh = (shadow_at_depth(x_v, x_l, prm) if depth
                       else 1 - s * _opacity(x_l, n))
                 arc += 0.5 * wp * (a1 - a0) * sh * _fsurf(z, prm)
         g_s += lobe * s_l / math.pi * arc
+    if d:   # the spread's gain on the highlight, at its azimuth-mean width
+        with np.errstate(divide='ignore', invalid='ignore'):
+            g_s = g_s * np.minimum(mean_sine(c_tv, d) / np.maximum(s_tv, 1e-7), 2.0) * math.exp(d / 2)
     return 1 - mean_alpha, h_1, h_u, d_1, g_s
 
 

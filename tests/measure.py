@@ -123,12 +123,15 @@ VIEW_HALF = 0.25   # the camera's square, at the patch's centre: hairs 0.08 long
 #                    far from its edge for light and views to 60 degrees from N
 
 
-def patch_coat(d_ah, hair, skin, tangent=(1.0, 1.0, 3.0), length=0.08, rb=2e-4, rt=1e-4):
+def patch_coat(d_ah, hair, skin, tangent=(1.0, 1.0, 3.0), length=0.08, rb=2e-4, rt=1e-4,
+               spread=0.0):
     """A coat of ``d_ah`` = D A_h (hair_count 0, the limit that strands grown by
     Poisson sampling follow), hair and skin colours as linear RGB; other parameters
-    fakefur's defaults. Hairs 0.08 long, of radii 2e-4 and 1e-4."""
+    fakefur's defaults. Hairs 0.08 long, of radii 2e-4 and 1e-4; ``spread`` degrees
+    about the tangent (fakefur's, and the strands grown with it)."""
     return dict(density=d_ah / (length * (rb + rt)), length=length, radius_base=rb,
-                radius_tip=rt, tangent=tuple(tangent), hair=tuple(hair), skin=tuple(skin))
+                radius_tip=rt, tangent=tuple(tangent), hair=tuple(hair), skin=tuple(skin),
+                spread=float(spread))
 
 
 def patch_scene(mi, coat, view, light, depth, res, **bsdf):
@@ -151,6 +154,8 @@ def patch_scene(mi, coat, view, light, depth, res, **bsdf):
                 'hair_count': 0, 'tangent': list(coat['tangent']),
                 'hair_color': {'type': 'rgb', 'value': list(coat['hair'])},
                 'skin_color': {'type': 'rgb', 'value': list(coat['skin'])}}, **bsdf)
+    if coat.get('spread', 0.0) > 0.0:
+        fur['spread'] = coat['spread']
     return {'type': 'scene',
             'integrator': {'type': 'path', 'max_depth': depth, 'rr_depth': 16},
             'sensor': {'type': 'orthographic',
@@ -170,7 +175,8 @@ def grow_patch(mi, coat, folder, seed=0):
     skin = mi.load_dict({'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(
         [PATCH_HALF, PATCH_HALF, 1.0])})
     st = S.grow(skin, coat['density'], coat['length'], coat['radius_base'],
-                coat['radius_tip'], seed=seed, tangent=coat['tangent'])
+                coat['radius_tip'], seed=seed, tangent=coat['tangent'],
+                spread=coat.get('spread', 0.0))
     curve, tangents = os.path.join(folder, 'patch.txt'), os.path.join(folder, 'patch.npy')
     S.write(st, curve, tangents)
     return curve, tangents

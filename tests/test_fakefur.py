@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import fakefur_mi
-from fakefur_numpy import DEFAULTS, alpha, beta_integral, eval_fakefur
+from fakefur_numpy import DEFAULTS, alpha, beta_integral, eval_fakefur, reference_hair, smoothstep
 
 COLORS = ('hair_color', 'skin_color', 'specular_color')
 
@@ -49,6 +49,8 @@ def random_params(rng, max_exponent=200.0):
                specular_color=tuple(rng.uniform(0, 1, 3)), tangent=tuple(rng.normal(size=3)),
                hair_shadow=str(rng.choice(['depth', 'goldman'])))
     prm['surface_cos_max'] = prm['surface_cos_min'] + rng.uniform(0, 0.5)
+    if rng.uniform() < 0.5:
+        prm['spread'] = rng.uniform(0, 30)
     return prm
 
 
@@ -247,6 +249,7 @@ FURNACE_WI = [(0.0, 0.0, 1.0), (0.5, 0.1, 0.86), (0.9, -0.3, 0.3), (-0.99, 0.0, 
     dict(kd=0.0, ks=1.0, exponent=0.0, density=50.0, shadow=0.0, tangent=[0, 0, 1]),
     dict(kd=0.3, ks=0.7, exponent=5.0, density=10.0, shadow=0.0, hair_count=0,
          tangent=[0.3, -1, 0.2]),
+    dict(kd=0.2, ks=0.8, exponent=100.0, density=3.0, shadow=0.0, spread=30.0),
 ])
 def test_white_furnace(variant_llvm_ad_rgb, config):
     """Goldman's model (multiple_scattering false): kd + ks <= 1, colours and rho <= 1:
@@ -290,6 +293,7 @@ def rotated_interaction(e_world, angle):
     {},
     {'exponent': 100.0, 'ks': 0.8, 'kd': 0.2, 'density': 30.0, 'shadow': 0.2},
     {'tangent': [0.9, -0.2, 0.1], 'density': 5.0, 'hair_count': 0},
+    {'tangent': [0.5, 0.2, 0.8], 'density': 8.0, 'spread': 20.0},
 ])
 def test_shading_frame_invariance(variants_jit_rgb, config):
     """With the hair given in world space, the coat is a function of the world
@@ -336,6 +340,8 @@ CHI2_CASES = [
     ('hair_along_n', {'tangent': [0, 0, 1], 'exponent': 25.0, 'ks': 0.8}, (0.5, 0.2, 0.84)),
     ('cone_clips_horizon', {'tangent': [1, 0, 1.2], 'exponent': 60.0, 'ks': 0.9},
      (-0.8, 0.1, 0.3)),
+    # the hairs' spread: the cone sampled at the widest exponent of its lobe
+    ('spread', {'spread': 20.0, 'exponent': 80.0, 'ks': 0.8}, (0.3, -0.4, 0.8)),
 ]
 
 
@@ -528,6 +534,28 @@ def test_hard_cases_finite(prm):
     assert np.all(np.isfinite(bpdf)) and np.all(bpdf >= 0)
     wo = np.array(bs.wo)
     assert np.all(np.isfinite(wo))
+
+
+def test_grazing_view_and_light_together_stay_finite(variant_llvm_ad_rgb):
+    """E and L both grazing and close together over a coat with the hair's width (the
+    close-up scene's: hairs as wide as they are long): the skin's shadow (1 - alpha(L))
+    e^ov has 1 - alpha(L) underflow while e^ov overflows in float32; it is taken in the
+    log (it rendered NaN in 1 sample of 10^5 there)."""
+    rng = np.random.default_rng(41)
+    n = 200000
+    for t in ([0.3, 0.1, -0.95], [0.77, -0.62, -0.19], [0.27, -0.19, 0.94]):
+        for ms in (True, False):
+            bsdf = mi.load_dict({'type': 'fakefur', 'density': 20.0, 'length': 0.3,
+                                 'radius_base': 0.333333333, 'radius_tip': 0.166666667,
+                                 'tangent': t, 'multiple_scattering': ms})
+            e = upper_dirs(rng, n)
+            e[:, 2] = rng.uniform(1e-4, 0.03, n)
+            e /= np.linalg.norm(e, axis=1)[:, None]
+            l = e + rng.normal(scale=0.05, size=(n, 3))
+            l[:, 2] = np.abs(l[:, 2])
+            l /= np.linalg.norm(l, axis=1)[:, None]
+            f = jit_eval(bsdf, e, l)
+            assert np.all(np.isfinite(f)), (t, ms, int((~np.isfinite(f)).sum()))
 
 
 def test_float32_near_parallel(variant_llvm_ad_rgb):
@@ -856,6 +884,7 @@ BAD = [
     ({'density': {'type': 'checkerboard', 'color0': 1.0, 'color1': -2.0}},
      r'"density" must be >= 0, got a texture value of -2'),
     ({'densty': 1.0}, r'densty'),
+    ({'spread': 40.0}, r'"spread" must be in \[0, 30\], got a value of 40'),
 ]
 
 
@@ -936,6 +965,7 @@ PASSIVE_WI = [(math.sin(math.radians(a)) * math.cos(math.radians(b)),
     dict(ks=0.8, kd=0.2, exponent=10.0, density=100.0, shadow=0.0, tangent=[0, 0, 1]),
     dict(ks=0.8, kd=0.2, exponent=5.0, density=0.3, shadow=0.0, tangent=[1, 1, 3]),
     dict(ks=0.5, kd=0.5, exponent=20.0, density=3.0, tangent=[0.3, 0.5, 0.8]),
+    dict(ks=0.8, kd=0.2, exponent=100.0, density=3.0, tangent=[1, 0, 0.5], spread=20.0),
 ])
 def test_multiple_scattering_is_passive(variant_llvm_ad_rgb, config):
     """A white coat returns at most the light it gets, up to its quadratures' error
@@ -1060,3 +1090,95 @@ def test_hair_shadow_goldman_is_the_case_studys_model(variant_llvm_ad_rgb):
                                                                        up)[0, 0]
     assert jit_eval(bsdfs['depth'], up, graze)[0, 0] < 0.5 * jit_eval(bsdfs['goldman'], up,
                                                                        graze)[0, 0]
+
+
+# -- the hairs' spread about the tangent ---------------------------------------
+
+def vmf_mean_sine(theta, sigma_degrees, nodes=4000, azimuths=256):
+    """E|X x T'| for X at theta from T = N and T' von Mises-Fisher about it with
+    concentration 1 / sigma^2, by a midpoint rule in the law's inverse CDF (w = T'.T)
+    and in azimuth: independent of the kernel's closed form."""
+    k = 1.0 / math.radians(sigma_degrees) ** 2
+    u = (np.arange(nodes) + 0.5) / nodes
+    w = 1.0 + np.log(u + (1.0 - u) * np.exp(-2.0 * k)) / k
+    phi = (np.arange(azimuths) + 0.5) / azimuths * 2.0 * math.pi
+    r = np.sqrt(np.maximum(1.0 - w * w, 0.0))
+    t = np.stack([np.outer(r, np.cos(phi)), np.outer(r, np.sin(phi)),
+                  np.outer(w, np.ones_like(phi))], -1).reshape(-1, 3)
+    x = np.array([math.sin(theta), 0.0, math.cos(theta)])
+    return np.linalg.norm(np.cross(t, x), axis=1).mean()
+
+
+@pytest.mark.parametrize('sigma, tol', [(5.0, 3e-3), (20.0, 5e-3), (30.0, 0.016)])
+def test_spread_sine_is_the_mean_over_the_hairs(variant_llvm_ad_rgb, sigma, tol):
+    """The kernel's E|X x T'| (what x(V) and the diffuse lobe take over a spread coat)
+    against the von Mises-Fisher mean by quadrature, from X along the hair to across it:
+    within the fit's stated accuracy (MODEL.md, "A spread of hair directions")."""
+    from fakefur_mi.model import core
+    thetas = np.radians([0.0, 2.0, 5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 75.0, 90.0])
+    want = np.array([vmf_mean_sine(th, sigma) for th in thetas])
+    d = core.spread_variance(mi.Float(sigma))
+    got = np.array(core.spread_sine(mi.Float(np.sin(thetas)), mi.Float(np.cos(thetas)), d))
+    assert np.all(np.abs(got / want - 1.0) <= tol), (got / want - 1.0)
+
+
+def test_spread_zero_is_todays_coat(variant_llvm_ad_rgb):
+    """spread 0 renders exactly the coat without it (the spread's path at d = 0)."""
+    rng = np.random.default_rng(31)
+    e, l = upper_dirs(rng, 3000), upper_dirs(rng, 3000)
+    base = {'type': 'fakefur', 'density': 20.0, 'tangent': [1.0, 0.3, 0.4],
+            'length': 0.08, 'radius_base': 2e-4, 'radius_tip': 1e-4}
+    a = jit_eval(mi.load_dict(base), e, l)
+    b = jit_eval(mi.load_dict(dict(base, spread=0.0)), e, l)
+    assert np.array_equal(a, b)
+
+
+def test_spread_widens_the_highlight_and_keeps_its_energy(variant_llvm_ad_rgb):
+    """Over a spread coat the highlight's peak falls and its lobe widens, while its
+    integral over L (glossy only, a coat too thin to shadow) against the mean of the
+    unspread lobe over 3000 hairs drawn from the von Mises-Fisher law (the numpy twin's
+    hair, each with its own |E x T'|) is as MODEL.md measures it: within 5 % with the
+    view 60 degrees from the hair, up to 16 % over at 85 (the closed form's cone gain);
+    the forward glint (kappa = -1) does not widen."""
+    rng = np.random.default_rng(32)
+    sigma, p, d_ah = 20.0, 60.0, 1e-6
+    t0 = np.array([1.0, 0.0, 0.5]) / math.sqrt(1.25)   # the hair at 63 degrees from N
+    up = np.array([0.0, 0.0, 1.0]) - t0[2] * t0
+    up /= np.linalg.norm(up)
+    side = np.cross(t0, up)
+    coat = {'type': 'fakefur', 'kd': 0.0, 'ks': 1.0, 'exponent': p, 'density': d_ah,
+            'hair_area': 1.0, 'tangent': list(t0), 'multiple_scattering': False}
+    spread = mi.load_dict(dict(coat, spread=sigma))
+    plain = mi.load_dict(coat)
+    ctx = mi.BSDFContext(mi.TransportMode.Radiance, mi.BSDFFlags.GlossyReflection)
+    n = 20000
+    l = upper_dirs(rng, n)
+    k = 1.0 / math.radians(sigma) ** 2
+    hairs = 3000
+    u = rng.random(hairs)
+    w = 1.0 + np.log(u + (1.0 - u) * np.exp(-2.0 * k)) / k
+    phi = rng.random(hairs) * 2.0 * math.pi
+    r = np.sqrt(1.0 - w * w)
+    tangents = (np.outer(r * np.cos(phi), up) + np.outer(r * np.sin(phi), side)
+                + np.outer(w, t0))
+    prm = dict(DEFAULTS, kd=0.0, ks=1.0, exponent=p)
+    f_surf = 1 + (smoothstep(0.0, 0.25, l[:, 2]) - 1)
+    for theta_e in (60.0, 85.0):
+        th = math.radians(theta_e)
+        e1 = math.cos(th) * t0 + math.sin(th) * (0.6 * up + 0.8 * side)
+        e = np.tile(e1, (n, 1))
+        got = jit_eval(spread, e, l, ctx)[:, 0]
+        mean = np.zeros(n)
+        for t in tangents:
+            fdir, _, psi_s = reference_hair(e, l, t, prm, spread=False)
+            x = d_ah * np.linalg.norm(np.cross(e1, t)) / e1[2]
+            mean += x * fdir * psi_s[:, 0] * f_surf
+        mean /= hairs
+        lo, hi = (0.95, 1.05) if theta_e == 60.0 else (1.0, 1.16)
+        assert lo < got.mean() / mean.mean() < hi, (theta_e, got.mean(), mean.mean())
+        assert got.max() < jit_eval(plain, e, l, ctx)[:, 0].max()
+    # forward: L on the far side of the hair from E, at the mirror angle
+    from fakefur_mi.model import core
+    kappa = mi.Float(-1.0)
+    assert float(dr.slice(core.spread_exponent(mi.Float(p), core.spread_variance(
+        mi.Float(sigma)), kappa))) == pytest.approx(p)

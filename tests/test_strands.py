@@ -53,6 +53,31 @@ def test_grow_follows_the_mesh_hair_direction(strands):
     assert np.median(cos) > 0.99 and np.mean(cos > 0.9) > 0.95
 
 
+def test_grow_spreads_the_hairs_by_von_mises_fisher(strands):
+    """With ``spread`` sigma the directions about T follow the von Mises-Fisher law of
+    concentration 1 / sigma^2: E[T'.T] = coth(k) - 1/k and E[(T'.T)^2] = 1 - d (MODEL.md)
+    within 5 standard errors, the azimuth about T uniform (chi2 over 8 bins); hairs
+    turned into the skin are mirrored out of it."""
+    patch = mi.load_dict({'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(2)})
+    sigma = 20.0
+    st = strands.grow(patch, 2000.0, 0.2, 0.01, 0.005, seed=4, tangent=(0, 0, 1),
+                      spread=sigma)
+    w = st.tangents[:, 2].astype(np.float64)
+    k = 1.0 / math.radians(sigma) ** 2
+    m1 = 1.0 / math.tanh(k) - 1.0 / k
+    d = 2.0 * m1 / k
+    n = len(w)
+    assert abs(w.mean() - m1) < 5 * w.std() / math.sqrt(n)
+    assert abs((w * w).mean() - (1.0 - d)) < 5 * (w * w).std() / math.sqrt(n)
+    az = np.arctan2(st.tangents[:, 1], st.tangents[:, 0])
+    h, _ = np.histogram(az, bins=8, range=(-math.pi, math.pi))
+    assert ((h - h.mean()) ** 2 / h.mean()).sum() < 30  # 7 degrees of freedom
+    lying = strands.grow(patch, 2000.0, 0.2, 0.01, 0.005, seed=5, tangent=(1, 0, 0.1),
+                         spread=sigma)
+    assert lying.tangents[:, 2].min() >= 0.0
+    assert np.allclose(np.linalg.norm(lying.tangents, axis=1), 1.0, atol=1e-5)
+
+
 def test_write_linearcurve(strands, tmp_path):
     patch = mi.load_dict({'type': 'rectangle'})
     st = strands.grow(patch, 50.0, 0.5, 0.02, 0.01, seed=0, tangent=(0, 0, 1))
@@ -69,9 +94,11 @@ def test_write_linearcurve(strands, tmp_path):
     assert shape.primitive_count() == len(st)
 
 
-@pytest.mark.parametrize('density,tangent', [(40.0, (1, 1, 3)), (120.0, (1, 0, 0.3)),
-                                             (250.0, (0, 1, 0.6))])
-def test_opacity_matches_geometry(strands, tmp_path, density, tangent):
+@pytest.mark.parametrize('density,tangent,spread', [(40.0, (1, 1, 3), 0.0),
+                                                    (120.0, (1, 0, 0.3), 0.0),
+                                                    (250.0, (0, 1, 0.6), 0.0),
+                                                    (120.0, (0.3, 0, 1), 20.0)])
+def test_opacity_matches_geometry(strands, tmp_path, density, tangent, spread):
     """The fraction of rays meeting a strand on a flat patch is alpha(E) of MODEL.md,
     from 0 to 85 degrees, within the measurement's Monte Carlo error (4 sigma).
 
@@ -81,16 +108,20 @@ def test_opacity_matches_geometry(strands, tmp_path, density, tangent):
     within 17 degrees of end-on, where the caps make most of the silhouette, are
     left out. The hairs
     are 3/1000 of their length thick: much thinner ones meet the limit of float32
-    curve intersection, which moves a thin curve's silhouette by about 1 %."""
+    curve intersection, which moves a thin curve's silhouette by about 1 %. With a
+    ``spread`` the strands are grown with it and alpha takes the mean |V x T'|."""
     half_patch, half_region = 20.0, 8.0  # margin > length * tan(85 deg)
     length, rb, rt = 1.0, 0.003, 0.003
     patch = {'type': 'rectangle', 'to_world': mi.ScalarTransform4f().scale(half_patch)}
-    st = strands.grow(mi.load_dict(patch), density, length, rb, rt, seed=2, tangent=tangent)
+    st = strands.grow(mi.load_dict(patch), density, length, rb, rt, seed=2, tangent=tangent,
+                      spread=spread)
     strands.write(st, tmp_path / 'c.txt', tmp_path / 't.npy')
     scene = mi.load_dict({'type': 'scene', 'skin': patch,
                           'fur': {'type': 'linearcurve', 'filename': str(tmp_path / 'c.txt')}})
     t = np.array(tangent, float) / np.linalg.norm(tangent)
     prm = dict(DEFAULTS, density=density, hair_area=st.hair_area, hair_count=0)
+    if spread:
+        prm['spread'] = spread
     caps = math.pi * (rb ** 2 + rt ** 2) / 2
     for theta in (0, 30, 60, 80, 85):
         for phi in (0, 90, 200):
@@ -299,6 +330,36 @@ def test_single_scattering_matches_strands_in_a_dense_coat(strands, tmp_path, d_
             assert abs(ratio - 1) <= tol + err, (ratio, err)
         elif d_ah > 1:
             assert abs(ratio - 1) > tol + err, (ratio, err)
+
+
+@pytest.mark.parametrize('light', ['sky', (45.0, 90.0)])
+def test_a_spread_coat_matches_strands_grown_with_it(strands, tmp_path, light):
+    """Single scattering of a thin coat (D A_h 0.5, hair at 45 degrees) whose hairs spread
+    by 20 degrees, against strands grown with the same law: within 6 % plus 3 standard
+    errors (0.95-0.99 measured, MODEL.md); the parallel coat's model misses the spread
+    strands' highlight under the sky by far more (it is a third of theirs)."""
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    t = (math.sin(math.radians(45.0)), 0.0, math.cos(math.radians(45.0)))
+    coat = measure.patch_coat(0.5, *FIG4_COAT, tangent=t, spread=20.0)
+    curve, tangents = measure.grow_patch(mi, coat, str(tmp_path))
+    scene = measure.patch_scene(mi, coat, 0, light, 2, 32, multiple_scattering=False)
+    real, se = measure.patch_radiance(mi, strands.strand_scene(scene, 'skin', curve,
+                                                               tangents), 64, 2)
+    fake, _ = measure.patch_radiance(mi, scene, 8, 1)
+    ratio, err = (fake @ lum) / (real @ lum), 3 * (se @ lum) / (real @ lum)
+    assert abs(ratio - 1) <= 0.06 + err, (ratio, err)
+    if light == 'sky':   # the highlight alone: the parallel model misses the spread's
+        glossy = dict(kd=0.0, kd_skin=0.0)
+        flat = measure.patch_scene(mi, dict(coat, spread=0.0), 0, light, 2, 32,
+                                   multiple_scattering=False, **glossy)
+        spread = measure.patch_scene(mi, coat, 0, light, 2, 32, multiple_scattering=False,
+                                     **glossy)
+        real_g, _ = measure.patch_radiance(mi, strands.strand_scene(spread, 'skin', curve,
+                                                                    tangents), 64, 3)
+        flat_g, _ = measure.patch_radiance(mi, flat, 8, 4)
+        spread_g, _ = measure.patch_radiance(mi, spread, 8, 4)
+        assert (flat_g @ lum) < 0.5 * (real_g @ lum)
+        assert abs((spread_g @ lum) / (real_g @ lum) - 1) < 0.15
 
 
 @pytest.mark.parametrize('extra', [{}, {'normalization': 'fibre'},

@@ -37,7 +37,7 @@ def test_a_control_for_every_fakefur_parameter(view):
     s = specs(view)
     have = {k[len('dog.bsdf.'):] for k in s if k.startswith('dog.bsdf.')}
     floats = {n for n in FLOAT_PARAMS if n not in ('length', 'radius_base', 'radius_tip',
-                                                    'lift')}  # not in this scene
+                                                    'lift', 'spread')}  # not in this scene
     assert have == set(COLOR_PARAMS) | floats | {'hair_count', 'multiple_scattering',
                                                   'tangent_space'}
     for name in ('density', 'hair_area', 'exponent'):

@@ -18,9 +18,10 @@ the view (10, azimuth 135). Two ratios of the mean luminance, fake fur / strands
   distance from 1 beside it.
 
 Every density at every elevation and light for the tan coat (Figure 4) and a white
-one; the case study's Figures 5 and 6 and a dark coat at D A_h 0.5, 4 and 15. (The
-issue's spread of hair directions is not modelled yet: no column for it.) Standard
-errors from the spread of 4 x 4 sub-squares of the strand image.
+one; the case study's Figures 5 and 6 and a dark coat at D A_h 0.5, 4 and 15; and the
+tan and white coats with the hairs spread by 20 degrees about the tangent (fakefur's
+``spread``, the strands grown with the same von Mises-Fisher law) at D A_h 0.5, 2 and
+4. Standard errors from the 4 x 4 sub-squares of the strand image.
 
 Writes benchmarks/results/validation_matrix.md and validation_matrix.png.
 
@@ -67,6 +68,10 @@ RES, SPP, FAKE_SPP, DEPTH = 32, 64, 4, 256
 DENSE_SPP = 256   # all bounces at D A_h >= 4: a dense white coat's paths are long
 DARK = 1e-3       # strands' single scattering below this luminance: no ratio to speak of
 TARGET = 0.05
+SPREAD = 20.0     # degrees: the spread column
+# the spread's densities: strands that cross one another at D A_h 15 trace several times
+# slower than parallel ones (the run is sized for 30 minutes on 2 cores)
+SPREAD_DENSITIES = (0.5, 2.0, 4.0)
 
 
 def tangent(elevation):
@@ -119,10 +124,12 @@ def self_hits(mi, coat, curve, tangents, light):
 
 def plan(quick):
     if quick:
-        return [('tan (Figure 4)', d, 45) for d in (0.5, 4.0)]
-    jobs = [(c, d, e) for c in FULL for d in DENSITIES for e in ELEVATIONS]
-    jobs += [(c, d, e) for c in COATS if c not in FULL for d in FEW for e in ELEVATIONS]
-    return sorted(jobs, key=lambda j: (j[1], j[2]))  # one growth of strands per geometry
+        return [('tan (Figure 4)', d, 45, s) for d in (0.5, 4.0) for s in (0.0, SPREAD)]
+    jobs = [(c, d, e, 0.0) for c in FULL for d in DENSITIES for e in ELEVATIONS]
+    jobs += [(c, d, e, 0.0) for c in COATS if c not in FULL for d in FEW for e in ELEVATIONS]
+    jobs += [(c, d, e, SPREAD) for c in FULL for d in SPREAD_DENSITIES for e in ELEVATIONS]
+    # one growth of strands per geometry
+    return sorted(jobs, key=lambda j: (j[1], j[2], j[3]))
 
 
 def plot(rows, path):
@@ -136,13 +143,16 @@ def plot(rows, path):
             ax = axes[row, col]
             for coat, style in (('tan (Figure 4)', '-'), ('white', ':')):
                 for light, colour in zip(LIGHTS, ('k', 'C0', 'C1', 'C3')):
-                    pts = [(r['d_ah'], r[key]) for r in rows if r['coat'] == coat
-                           and r['elevation'] == elev and r['light'] == light
-                           and r['real_ss'] >= DARK]
-                    if pts:
-                        x, y = zip(*pts)
-                        ax.plot(x, y, style, color=colour, marker='o', ms=3,
-                                label=f'{coat.split()[0]}, {light}')
+                    for spread in (0.0, SPREAD):
+                        pts = [(r['d_ah'], r[key]) for r in rows if r['coat'] == coat
+                               and r['elevation'] == elev and r['light'] == light
+                               and r['spread'] == spread and r['real_ss'] >= DARK]
+                        if pts:
+                            x, y = zip(*pts)
+                            ax.plot(x, y, style if not spread else 'none', color=colour,
+                                    marker='o' if not spread else 'x', ms=3 if not spread
+                                    else 5, label=f'{coat.split()[0]}, {light}'
+                                    + (f', spread {spread:g}' if spread else ''))
             if row == 0:
                 pts = [(r['d_ah'], r['ss_goldman']) for r in rows if r['coat'] ==
                        'tan (Figure 4)' and r['elevation'] == elev and r['light'] == 'sky']
@@ -187,21 +197,22 @@ def report(rows, quick, seconds):
              'that much too dark, in the plane of the hair and the view. Where the '
              f'strands\' single scattering is below {DARK:g} (the light along the hair: '
              'it lights no hair and reaches no visible skin) the ratios are left out '
-             '(-) and not counted. The spread of hair directions is not modelled yet.', '',
-             '| coat | D A_h | hair | light | strands, single | single: depth | single: '
-             'Goldman | self-hits | all bounces | worst channel | se |',
-             '|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|']
+             f'(-) and not counted. "Spread": the hairs spread by {SPREAD:g} degrees about '
+             'the tangent, in fake fur and in the strands.', '',
+             '| coat | D A_h | hair | spread | light | strands, single | single: depth | '
+             'single: Goldman | self-hits | all bounces | worst channel | se |',
+             '|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|']
 
     def mark(v):
         return f'{v:.3f}' + ('*' if abs(v - 1) > TARGET else '')
     for r in rows:
         hits = '-' if math.isnan(r['self_hits']) else f'{100 * r["self_hits"]:.1f} %'
         if r['real_ss'] < DARK:
-            lines.append(f'| {r["coat"]} | {r["d_ah"]} | {r["elevation"]} | {r["light"]} | '
-                         f'{r["real_ss"]:.5f} | - | - | {hits} | - | - | - |')
+            lines.append(f'| {r["coat"]} | {r["d_ah"]} | {r["elevation"]} | {r["spread"]:g} '
+                         f'| {r["light"]} | {r["real_ss"]:.5f} | - | - | {hits} | - | - | - |')
             continue
-        lines.append(f'| {r["coat"]} | {r["d_ah"]} | {r["elevation"]} | {r["light"]} | '
-                     f'{r["real_ss"]:.4f} | {mark(r["ss_depth"])} | {mark(r["ss_goldman"])} | '
+        lines.append(f'| {r["coat"]} | {r["d_ah"]} | {r["elevation"]} | {r["spread"]:g} | '
+                     f'{r["light"]} | {r["real_ss"]:.4f} | {mark(r["ss_depth"])} | {mark(r["ss_goldman"])} | '
                      f'{hits} | {mark(r["ms"])} | {mark(r["ms_channel"])} | {r["ms_se"]:.3f} |')
     rows = [r for r in rows if r['real_ss'] >= DARK]
     lines += ['', 'Summary: the share of cells within +-5 % and the range of the ratios, by '
@@ -209,14 +220,18 @@ def report(rows, quick, seconds):
               'than 2 % to self-hits.', '',
               '| D A_h | cells | single, depth: within | range | single, Goldman: within | '
               'range | all bounces: within | range |', '|---|---:|---:|---|---:|---|---:|---|']
-    for (lo, hi), off in (((0, 1.01), False), ((1.5, 4.5), False), ((7, 16), False),
-                          ((0, 1.01), True), ((1.5, 4.5), True), ((7, 16), True)):
-        band = [r for r in rows if lo <= r['d_ah'] <= hi
+    for (lo, hi), off, spread in (((0, 1.01), False, 0), ((1.5, 4.5), False, 0),
+                                  ((7, 16), False, 0), ((0, 1.01), True, 0),
+                                  ((1.5, 4.5), True, 0), ((7, 16), True, 0),
+                                  ((0, 1.01), False, SPREAD), ((1.5, 4.5), False, SPREAD),
+                                  ((7, 16), False, SPREAD)):
+        band = [r for r in rows if lo <= r['d_ah'] <= hi and r['spread'] == spread
                 and not (off and r['self_hits'] > 0.02)]
         if not band:
             continue
         cells = [f'{lo:g}-{hi:g}'.replace('1.01', '1').replace('4.5', '4').replace('16', '15')
-                 + (', off the plane' if off else ''), str(len(band))]
+                 + (', off the plane' if off else '')
+                 + (f', spread {spread:g}' if spread else ''), str(len(band))]
         for key in ('ss_depth', 'ss_goldman', 'ms'):
             v = np.array([r[key] for r in band])
             cells += [f'{np.mean(np.abs(v - 1) <= TARGET) * 100:.0f} %',
@@ -235,9 +250,9 @@ def main():
     start = time.time()
     with scratch('validation_matrix') as folder:
         grown, hits = {}, {}
-        for i, (name, d_ah, elev) in enumerate(plan(args.quick)):
-            key = (d_ah, elev)
-            geometry = M.patch_coat(d_ah, *FIG4, tangent=tangent(elev))
+        for i, (name, d_ah, elev, spread) in enumerate(plan(args.quick)):
+            key = (d_ah, elev, spread)
+            geometry = M.patch_coat(d_ah, *FIG4, tangent=tangent(elev), spread=spread)
             if key not in grown:
                 grown = {key: M.grow_patch(mi, geometry, folder)}
                 hits = {light: self_hits(mi, geometry, *grown[key], direction)
@@ -250,11 +265,11 @@ def main():
                     continue
                 r = cell(mi, coat, curve, tangents, direction, 10 * i, d_ah)
                 rows.append(dict(r, coat=name, d_ah=d_ah, elevation=elev, light=light,
-                                 self_hits=hits[light]))
-                print(name, d_ah, elev, light, {k: round(float(v), 3) for k, v in r.items()},
+                                 spread=spread, self_hits=hits[light]))
+                print(name, d_ah, elev, spread, light, {k: round(float(v), 3) for k, v in r.items()},
                       file=sys.stderr, flush=True)
-    rows.sort(key=lambda r: (list(COATS).index(r['coat']), r['d_ah'], r['elevation'],
-                             list(LIGHTS).index(r['light'])))
+    rows.sort(key=lambda r: (r['spread'], list(COATS).index(r['coat']), r['d_ah'],
+                             r['elevation'], list(LIGHTS).index(r['light'])))
     stem = 'validation_matrix' + ('_quick' if args.quick else '')
     if not args.quick:
         plot(rows, os.path.join(RESULTS, stem + '.png'))

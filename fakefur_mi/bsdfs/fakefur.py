@@ -63,6 +63,12 @@ Fake fur (:monosp:`fakefur`)
    - degrees in [0, 90], with ``tangent_space`` ``comb`` only: the angle of the hair
      out of the skin. (Default: 20)
    - |exposed|, |differentiable|
+ * - spread
+   - |float| or |texture|
+   - sigma, degrees in [0, 30]: the hairs' directions spread about ``tangent`` (von
+     Mises-Fisher, concentration 1 / sigma^2; docs/MODEL.md); 0: all along it.
+     (Default: 0)
+   - |exposed|, |differentiable|
  * - multiple_scattering
    - |bool|
    - Energy conservation: the light that single scattering loses to shadowing comes
@@ -183,7 +189,8 @@ import mitsuba as mi
 from . import variant_class
 from ..llvm import check_llvm
 from ..model import coat
-from ..model.core import TINY, FurParams, comb_tangent, hair_area, reference_tangent
+from ..model.core import (TINY, FurParams, comb_tangent, hair_area, reference_tangent,
+                          spread_variance)
 from ..model.split import Share
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       DEFAULT_HAIR_SHADOW, DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT,
@@ -405,6 +412,8 @@ class FakeFurBSDF:
             if name == 'hair_area' and self.m_use_geometry:
                 continue
             if name == 'lift' and self.m_tangent_space != 'comb':
+                continue
+            if name == 'spread' and name not in props:  # today's coat: all along T
                 continue
             self.m_textures[name] = float_texture(mi, props, name)
         cos_lo = texture_range(mi, self.m_textures['surface_cos_min'])
@@ -655,6 +664,8 @@ class FakeFurBSDF:
         p.multiple_scattering = self.m_multiple_scattering
         p.depth_shadow = self.m_hair_shadow == 'depth'
         p.tangent = self._tangent(si, active)
+        if 'spread' in tx:
+            p.spread = spread_variance(tx['spread'].eval_1(si, active))
         self._skin_shape(p, si, active)
         if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
             p.lod = Share(lambda v: tx['density'].along_path(si, p, v, active),

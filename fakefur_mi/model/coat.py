@@ -12,9 +12,10 @@ import drjit as dr
 from . import curved, multiple
 from . import fibre as fibre_hair
 from .core import (INV_PI, HairGeometry, cone_pdf, correlated_shadow, coverage,
-                   depth_shadow, f_dir, f_surface, hair_shadow, lambda_skin, opacity,
-                   psi_diffuse, psi_diffuse_fibre, psi_specular, sample_cone, skin_overlap,
-                   square_to_cosine_hemisphere, strip_width)
+                   depth_shadow, f_dir, f_surface, hair_shadow, lambda_skin,
+                   log_transmittance, opacity, psi_diffuse, psi_diffuse_fibre,
+                   psi_specular, sample_cone, skin_overlap, spread_exponent,
+                   spread_highlight, spread_sine, square_to_cosine_hemisphere, strip_width)
 from .split import with_density
 
 
@@ -22,7 +23,7 @@ def fur_coverage(v, p):
     """x(V) of the coat ``p``: over flat skin (MODEL.md), or over curved skin where
     ``p`` carries the skin's curvature (:func:`fakefur_mi.model.curved.curved_coverage`)."""
     if p.curvature is None:
-        return coverage(v, p.tangent, p.density, p.hair_area)
+        return coverage(v, p.tangent, p.density, p.hair_area, p.spread)
     return curved.curved_coverage(v, p)
 
 
@@ -62,11 +63,12 @@ def skin_light(p, x_e, x_l, geo):
     """1 - alpha(L), the light that reaches the skin, times e^ov where the light's path
     from the skin point runs through the view's strip (p.depth_shadow and the hair's
     width, :func:`~fakefur_mi.model.core.skin_overlap`)."""
-    through = 1.0 - opacity(x_l, p.hair_count)
     c = strip_scale(p) if p.depth_shadow else None
     if c is None:
-        return through
-    return through * dr.exp(skin_overlap(x_e, x_l, geo.kappa, geo.sin_phi, c))
+        return 1.0 - opacity(x_l, p.hair_count)
+    # in the log: at grazing angles 1 - alpha(L) underflows while e^ov overflows
+    ov = skin_overlap(x_e, x_l, geo.kappa, geo.sin_phi, c)
+    return dr.exp(dr.minimum(log_transmittance(x_l, p.hair_count) + ov, 0.0))
 
 
 def split_shadow(e, l, p, geo):
@@ -85,6 +87,28 @@ def split_shadow(e, l, p, geo):
     return p_e, p_l, coat_shadow(p_full, fur_coverage(e, p_full), x_full, geo) / strands
 
 
+def light_sine(geo, p):
+    """|T x L| of the diffuse lobe, or its mean over the hairs' spread (p.spread)."""
+    if p.spread is None:
+        return geo.s_tl
+    return spread_sine(geo.s_tl, geo.c_tl, p.spread)
+
+
+def highlight_exponent(geo, p):
+    """The highlight's exponent: p, or p' of the hairs' spread (:func:`spread_exponent`)."""
+    if p.spread is None:
+        return p.exponent
+    return spread_exponent(p.exponent, p.spread, geo.kappa)
+
+
+def sampling_exponent(p):
+    """The exponent the highlight's cone is sampled with: p, or the widest p' of the
+    spread (kappa = 1), so that the samples cover the lobe at every azimuth."""
+    if p.spread is None:
+        return p.exponent
+    return spread_exponent(p.exponent, p.spread, 1.0)
+
+
 def eval_lobes(e, l, p):
     """(diffuse, glossy) parts of eval(E, L) = BSDF * cos, for E.z, L.z > 0.
 
@@ -96,7 +120,7 @@ def eval_lobes(e, l, p):
     scattering (the other half goes down into the coat, and the term brings it back).
     """
     t = p.tangent
-    geo = HairGeometry(t, l, e)
+    geo = HairGeometry(t, l, e, p.spread)
     if p.lod is None:
         p_e = p
         x_e = fur_coverage(e, p)
@@ -114,8 +138,10 @@ def eval_lobes(e, l, p):
     # with the term on, the fibre's diffuse half: the other goes down into the coat, and
     # the term brings back what of it leaves
     psi_d = (psi_diffuse_fibre if p.multiple_scattering else psi_diffuse)(
-        p.kd, p.hair_color, geo.s_tl)
-    psi_s = psi_specular(p.ks, p.specular_color, geo.cone, p.exponent)
+        p.kd, p.hair_color, light_sine(geo, p))
+    psi_s = psi_specular(p.ks, p.specular_color, geo.cone, highlight_exponent(geo, p))
+    if p.spread is not None:  # the widened lobe's integral: its hairs' mean
+        psi_s = psi_s * spread_highlight(geo, p.spread)
     diffuse = (psi_d * hair
                + lambda_skin(p.kd_skin, p.skin_color, 1.0 - skin, l.z) * (1.0 - alpha_e))
     glossy = psi_s * hair
@@ -171,7 +197,7 @@ def mixture_pdf(e, l, p, p_spec):
     """Density of ``sample_mixture``: (1 - p_spec) L.z / pi + p_spec cone_pdf."""
     geo = HairGeometry(p.tangent, l, e)
     return ((1.0 - p_spec) * dr.maximum(l.z, 0.0) * INV_PI
-            + p_spec * cone_pdf(geo, p.exponent, p.tangent.z))
+            + p_spec * cone_pdf(geo, sampling_exponent(p), p.tangent.z))
 
 
 def sample_mixture(e, p, p_spec, sample1, sample2):
@@ -182,7 +208,8 @@ def sample_mixture(e, p, p_spec, sample1, sample2):
     """
     glossy = sample1 < p_spec
     u = dr.select(glossy, sample1 / dr.select(glossy, p_spec, 1.0), 0.0)
-    l_cone, valid_cone = sample_cone(e, p.tangent, p.exponent, u, sample2.x, sample2.y)
+    l_cone, valid_cone = sample_cone(e, p.tangent, sampling_exponent(p), u, sample2.x,
+                                     sample2.y)
     l_cos = square_to_cosine_hemisphere(sample2)
     l = dr.select(glossy, l_cone, type(l_cone)(*l_cos))
     return l, glossy, dr.select(glossy, valid_cone, True)

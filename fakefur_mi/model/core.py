@@ -158,18 +158,93 @@ def layer_taper(radius_base, radius_tip, z):
 
 
 
-def coverage(v, t, density, area):
-    """x(V) = D A_h g(V), g(V) = |V x T| / V.z (finite: V.z clamped at TINY)."""
-    return density * area * dr.norm(dr.cross(v, t)) / dr.maximum(v.z, TINY)
+def coverage(v, t, density, area, spread=None):
+    """x(V) = D A_h g(V), g(V) = |V x T| / V.z (finite: V.z clamped at TINY); with a
+    spread of the hairs' directions (``spread`` = d, :func:`spread_variance`), |V x T|
+    is its mean over them (:func:`hair_sine`)."""
+    return density * area * hair_sine(v, t, spread) / dr.maximum(v.z, TINY)
+
+
+# -- a spread of the hairs' directions about T (docs/MODEL.md, "A spread of hair
+#    directions")
+
+
+# E|X x T'| over the root of its second moment: the Rice ratio of a small-angle
+# Gaussian, 1 - A (1 - a d) (1 + b t + c t^2)^-e, t = s^2 / (d (c_x^2)^f), A = 1 -
+# sqrt(pi)/2 its limit at X = T; (a, b, c, e, f) fitted to the von Mises-Fisher mean by
+# quadrature, within 1.5 % for sigma <= 30 degrees and 0.4 % for sigma <= 20 (MODEL.md)
+_RICE = (1.0 - 0.5 * SQRT_PI, 0.73549265, 0.26931737, 0.33654377, 0.45824306, 0.68990052)
+
+
+def spread_variance(spread_degrees):
+    """d = 1 - E[(T'.T)^2] = 2 m_1 sigma^2 for hairs T' about the coat's T by a von
+    Mises-Fisher law of concentration 1 / sigma^2, sigma = the spread in radians (about
+    the standard deviation of a hair's angle from T in any plane through T); m_1 =
+    E[T'.T] = coth(1 / sigma^2) - sigma^2. d = 0 for no spread."""
+    s2 = dr.square(spread_degrees * (math.pi / 180.0))
+    q = dr.exp(-2.0 / dr.maximum(s2, 1e-12))
+    m1 = (1.0 + q) / (1.0 - q) - s2
+    return 2.0 * m1 * s2
+
+
+def spread_sine(s, c, d):
+    """E|X x T'| over the spread d (:func:`spread_variance`) of a direction X at sine s
+    and cosine c from T: the root of its second moment s^2 + d (3 c^2 - 1) / 2 (exact
+    for the von Mises-Fisher law) times the ratio of the mean to it (``_RICE``; s
+    itself where d = 0)."""
+    m2 = dr.maximum(s * s + d * (1.5 * c * c - 0.5), 0.0)
+    some = d > 0.0
+    a0, a, b1, b2, power, tilt = _RICE
+    c2 = dr.maximum(c * c, 1e-6)
+    t = s * s / (dr.select(some, d, 1.0) * dr.exp(tilt * dr.log(c2)))
+    ratio = 1.0 - a0 * (1.0 - a * d) * dr.exp(-power * log1p(t * (b1 + b2 * t)))
+    return dr.select(some, dr.sqrt(m2) * ratio, s)
+
+
+def hair_sine(x, t, spread):
+    """|X x T|, or its mean over the hairs' spread (``spread`` = d; None: none)."""
+    s = dr.norm(dr.cross(x, t))
+    if spread is None:
+        return s
+    return spread_sine(s, dr.dot(x, t), spread)
+
+
+def spread_exponent(p, d, kappa):
+    """The highlight exponent p' = p / (1 + p d (1 + kappa)) of a coat whose hairs
+    spread by d (:func:`spread_variance`): as the hair turns by delta (d / 2 per axis),
+    the offset beta from the cone moves by delta.(e_L + e_E), of variance d (1 + kappa)
+    (kappa = e_L.e_E: the forward glint does not widen), and cos^p(beta) ~
+    e^(-p beta^2 / 2) convolved with it is cos^p' with the same integral."""
+    return p / (1.0 + p * d * (1.0 + kappa))
+
+
+# The most the spread's highlight gains from the hairs' mean |T' x E| over |T x E|:
+# where E runs within the spread of T the closed forms no longer hold
+SPREAD_SINE_GAIN_MAX = 2.0
+
+
+def spread_highlight(geo, d):
+    """The spread highlight's integral over L back to its hairs' mean (docs/MODEL.md, "A
+    spread of hair directions"): each hair's highlight returns in proportion to
+    |T' x E|, hence E|T' x E| / |T x E| (:func:`spread_sine`, at most
+    ``SPREAD_SINE_GAIN_MAX``); and the lobe, widened in beta by the variance
+    v = d (1 + kappa), sits on the cone's sin(theta_L) dbeta, which over beta gives
+    sin(theta_E) e^(-v/2) of the narrow lobe's: times e^(v/2)."""
+    ratio = spread_sine(geo.s_te, geo.c_te, d) / dr.maximum(geo.s_te, EPS)
+    return dr.minimum(ratio, SPREAD_SINE_GAIN_MAX) * dr.exp(0.5 * d * (1.0 + geo.kappa))
+
+
+def log_transmittance(x, hair_count):
+    """log(1 - alpha) = n log(1 - x/n) (n >= 1, x/n below 1); -x (n = 0)."""
+    finite = hair_count >= 1.0
+    n = dr.select(finite, hair_count, 1.0)
+    y = dr.minimum(x / n, 1.0 - 6e-8)
+    return dr.select(finite, n * log1p(-y), -x)
 
 
 def opacity(x, hair_count):
     """alpha = 1 - (1 - x/n)^n (n >= 1, base clamped to [0, 1]); 1 - e^-x (n = 0)."""
-    finite = hair_count >= 1.0
-    n = dr.select(finite, hair_count, 1.0)
-    y = dr.minimum(x / n, 1.0 - 6e-8)
-    z = dr.select(finite, n * log1p(-y), -x)
-    return -expm1(z)
+    return -expm1(log_transmittance(x, hair_count))
 
 
 def opacity_ratio(x, hair_count):
@@ -198,9 +273,13 @@ class HairGeometry:
     sin_phi = |sin| of that angle, |L . (E x T)| / (|T x L| |T x E|), taken from the
     determinant (accurate where the angle is small, as 1 - kappa^2 is not in float32),
     cone = cos of the angle from E to the mirror cone of L.
+    With a spread of the hairs' directions (``spread`` = d, :func:`spread_variance`),
+    sin_phi is the root of its mean square over them: L.(E x T') = |L x E| (n.T'), n
+    the normal of the plane of E and L, and E[(n.T')^2] = (n.T)^2 (1 - 3 d / 2) + d / 2,
+    so that a spread coat has no plane in which view and light share all their hairs.
     """
 
-    def __init__(self, t, l, e):
+    def __init__(self, t, l, e, spread=None):
         txl = dr.cross(t, l)
         txe = dr.cross(t, e)
         self.c_tl = dr.dot(t, l)
@@ -211,8 +290,11 @@ class HairGeometry:
         ok = ss > EPS * EPS
         self.kappa = dr.select(ok, dr.clip(dr.dot(txl, txe) / dr.select(ok, ss, 1.0),
                                            -1.0, 1.0), 0.0)
-        self.sin_phi = dr.select(ok, dr.minimum(dr.abs(dr.dot(l, dr.cross(e, t)))
-                                                / dr.select(ok, ss, 1.0), 1.0), 1.0)
+        det = dr.abs(dr.dot(l, dr.cross(e, t)))
+        if spread is not None:
+            det = dr.sqrt(det * det * (1.0 - 1.5 * spread)
+                          + 0.5 * spread * dr.squared_norm(dr.cross(l, e)))
+        self.sin_phi = dr.select(ok, dr.minimum(det / dr.select(ok, ss, 1.0), 1.0), 1.0)
         self.cone = dr.clip(ss - self.c_tl * self.c_te, -1.0, 1.0)
 
 
@@ -477,6 +559,8 @@ class FurParams:
     surface_cos_min: Float = None       # w_min
     surface_cos_max: Float = None       # w_max
     tangent: Vector = None            # T, unit, in the local frame
+    # the hairs' spread about T: d = 1 - E[(T'.T)^2] (spread_variance), None for none
+    spread: Optional[Float] = None
     # the hair's geometry (A_h = l (r_b + r_t)): curved skin and the layer need it
     length: Optional[Float] = None
     radius_base: Optional[Float] = None

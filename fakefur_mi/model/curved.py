@@ -7,7 +7,7 @@ most at grazing, and straight hairs climb away from the skin
 
 import drjit as dr
 
-from .core import EPS, LAYER_TZ_MIN, TINY, layer_taper
+from .core import EPS, LAYER_TZ_MIN, TINY, hair_sine, layer_taper
 
 
 def normal_curvature(v, k):
@@ -126,7 +126,7 @@ def curved_path(v, p):
         if divergence is not None:  # the hair field spreads or gathers its hairs
             thin = thin * hair_field_spread(divergence, along)
         nodes.append((s, sigma0 * s_exit * w
-                      * (dr.norm(dr.cross(v_b, t_e)) / sin_e * taper * thin)))
+                      * (hair_sine(v_b, t_e, p.spread) / sin_e * taper * thin)))
     return kappa, nodes
 
 

@@ -9,9 +9,10 @@ import math
 
 import drjit as dr
 
-from . import curved
-from .core import (EPS, INV_PI, LAYER_TZ_MIN, cos_power_integral, coverage, depth_shadow, f_surface, opacity,
-                   opacity_ratio)
+from .curved import height, normal_curvature, rise
+from .core import (EPS, INV_PI, LAYER_TZ_MIN, cos_power_integral, coverage, depth_shadow,
+                   SPREAD_SINE_GAIN_MAX, f_surface, hair_sine, opacity, opacity_ratio,
+                   spread_exponent, spread_sine)
 
 
 # Quadrature of the hemisphere: a product rule, Gauss-Legendre in z = cos(theta) (its
@@ -86,11 +87,11 @@ def path_ratio(q, p):
         return None
     k = p.curvature
     tz = dr.maximum(p.tangent.z, LAYER_TZ_MIN)
-    top = curved.height(tz, dr.maximum(curved.normal_curvature(p.tangent, k), 0.0),
+    top = height(tz, dr.maximum(normal_curvature(p.tangent, k), 0.0),
                         p.length)
-    kappa = dr.maximum(curved.normal_curvature(q, k), 0.0)
+    kappa = dr.maximum(normal_curvature(q, k), 0.0)
     c = dr.maximum(q.z, EPS)
-    return curved.rise(c, kappa, top) * c / dr.maximum(top, 1e-30)
+    return rise(c, kappa, top) * c / dr.maximum(top, 1e-30)
 
 
 def coat_quadrature(p, x_e):
@@ -120,7 +121,7 @@ def coat_quadrature(p, x_e):
         # e^(-min(x_E, y)) q(|x_E - y|) / q(x_E) (Poisson, q = opacity_ratio)
         q_e = opacity_ratio(x_e, 0.0)
     for q, wq in quadrature(t):
-        s_tl = dr.norm(dr.cross(t, q))
+        s_tl = hair_sine(q, t, p.spread)  # |T x L|, or its mean over the spread
         x_l = x0 * s_tl / q.z
         ratio = path_ratio(q, p)
         if ratio is not None:
@@ -162,8 +163,12 @@ def coat_highlight(v, p, x_v):
     r_t = dr.sqrt(dr.maximum(1.0 - t.z * t.z, 1e-12))
     theta_v = dr.atan2(s_tv, c_tv)           # V's angle from T
     theta_t = dr.atan2(r_t, t.z)             # T's angle from N
-    reach = MS_BETA_SIGMAS * dr.rsqrt(p.exponent + 2.0)
-    inv_b = 1.0 / cos_power_integral(p.exponent)
+    # over a spread coat: the lobe at its azimuth-mean width (kappa = 0) and gain
+    # (docs/MODEL.md, "A spread of hair directions")
+    exponent = (p.exponent if p.spread is None
+                else spread_exponent(p.exponent, p.spread, 0.0))
+    reach = MS_BETA_SIGMAS * dr.rsqrt(exponent + 2.0)
+    inv_b = 1.0 / cos_power_integral(exponent)
     # theta_L = pi - theta_V - beta in [0, pi]; the cone's top, at theta_L - theta_T from
     # N, above the skin
     lo = dr.maximum(dr.maximum(-0.5 * math.pi, -reach),
@@ -176,9 +181,10 @@ def coat_highlight(v, p, x_v):
         beta = lo + span * (0.5 + 0.5 * node)
         s_b, c_b = dr.sincos(beta)
         c_b = dr.maximum(c_b, EPS)
-        lobe = (0.5 * wb) * span * dr.exp(p.exponent * dr.log(c_b)) * inv_b
+        lobe = (0.5 * wb) * span * dr.exp(exponent * dr.log(c_b)) * inv_b
         c_l = s_tv * s_b - c_tv * c_b
         s_l = dr.maximum(s_tv * c_b + c_tv * s_b, 0.0)
+        s_hair = s_l if p.spread is None else spread_sine(s_l, c_l, p.spread)
         mu = c_l * t.z                     # the cone's L.z = mu + rho cos(phi)
         rho = s_l * r_t
         wide = rho > EPS
@@ -197,12 +203,15 @@ def coat_highlight(v, p, x_v):
                                                                MS_PHI_EDGE)):
             for node_p, wp in nodes:
                 z = dr.maximum(mu + rho * dr.cos(start + width * (0.5 + 0.5 * node_p)), EPS)
-                x_l = x0 * s_l / z
+                x_l = x0 * s_hair / z
                 shadow = (depth_shadow(p.shadow, x_v, x_l, p.hair_count) if p.depth_shadow
                           else 1.0 - p.shadow * opacity(x_l, p.hair_count))
                 arc = arc + (0.5 * wp) * width * shadow * f_surface(
                     z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)
         total = total + lobe * s_l * arc * (1.0 / math.pi)
+    if p.spread is not None:
+        ratio = spread_sine(s_tv, c_tv, p.spread) / dr.maximum(s_tv, EPS)
+        total = total * dr.minimum(ratio, SPREAD_SINE_GAIN_MAX) * dr.exp(0.5 * p.spread)
     return total
 
 
@@ -281,5 +290,6 @@ def hair_loss_colour(e, p):
     colours the light its single scattering loses with it (the hair's depth from x(E)
     over flat skin)."""
     m, lost = multiple_scattering_series(e, p, 1.0,
-                                         coverage(e, p.tangent, p.density, p.hair_area))
+                                         coverage(e, p.tangent, p.density, p.hair_area,
+                                                  p.spread))
     return dr.clip(m / dr.maximum(lost, 1e-6), 0.0, 1.0)
