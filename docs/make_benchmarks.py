@@ -115,8 +115,9 @@ BENCHMARKS = {
                   'about 10 min (estimated)', ('curved_skin.md',)),
         Benchmark('validation/matrix.py', 'The validation matrix: fake fur against strands '
                   'on a flat patch from D A_h 0.1 to 15, three hair elevations, a sky and '
-                  'three directional lights, five coats; single scattering (the shadow at '
-                  'depth and Goldman\'s) and all bounces', 'about 15 min (measured)',
+                  'three directional lights, five coats, a spread of hair directions; '
+                  'single scattering (the shadow at depth and Goldman\'s) and all bounces',
+                  '27 min (measured, beside other work)',
                   ('validation_matrix.md', 'validation_matrix.png')),
     ],
     'Investigations': [
