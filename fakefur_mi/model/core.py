@@ -223,15 +223,21 @@ def spread_exponent(p, d, kappa):
 SPREAD_SINE_GAIN_MAX = 2.0
 
 
+def spread_sine_gain(s, c, d):
+    """E|T' x X| / |T x X| for X at sine s and cosine c from T, at most
+    ``SPREAD_SINE_GAIN_MAX``: what a highlight that returns in proportion to |T x E|
+    gains from the hairs' spread d."""
+    return dr.minimum(spread_sine(s, c, d) / dr.maximum(s, EPS), SPREAD_SINE_GAIN_MAX)
+
+
 def spread_highlight(geo, d):
     """The spread highlight's integral over L back to its hairs' mean (docs/MODEL.md, "A
     spread of hair directions"): each hair's highlight returns in proportion to
-    |T' x E|, hence E|T' x E| / |T x E| (:func:`spread_sine`, at most
-    ``SPREAD_SINE_GAIN_MAX``); and the lobe, widened in beta by the variance
-    v = d (1 + kappa), sits on the cone's sin(theta_L) dbeta, which over beta gives
-    sin(theta_E) e^(-v/2) of the narrow lobe's: times e^(v/2)."""
-    ratio = spread_sine(geo.s_te, geo.c_te, d) / dr.maximum(geo.s_te, EPS)
-    return dr.minimum(ratio, SPREAD_SINE_GAIN_MAX) * dr.exp(0.5 * d * (1.0 + geo.kappa))
+    |T' x E|, hence E|T' x E| / |T x E| (:func:`spread_sine_gain`); and the lobe,
+    widened in beta by the variance v = d (1 + kappa), sits on the cone's sin(theta_L)
+    dbeta, which over beta gives sin(theta_E) e^(-v/2) of the narrow lobe's: times
+    e^(v/2)."""
+    return spread_sine_gain(geo.s_te, geo.c_te, d) * dr.exp(0.5 * d * (1.0 + geo.kappa))
 
 
 def log_transmittance(x, hair_count):

@@ -11,8 +11,8 @@ import drjit as dr
 
 from .curved import height, normal_curvature, rise
 from .core import (EPS, INV_PI, LAYER_TZ_MIN, cos_power_integral, coverage, depth_shadow,
-                   SPREAD_SINE_GAIN_MAX, f_surface, hair_sine, opacity, opacity_ratio,
-                   spread_exponent, spread_sine)
+                   f_surface, hair_sine, opacity, opacity_ratio, spread_exponent,
+                   spread_sine, spread_sine_gain)
 
 
 # Quadrature of the hemisphere: a product rule, Gauss-Legendre in z = cos(theta) (its
@@ -210,8 +210,7 @@ def coat_highlight(v, p, x_v):
                     z, p.surface_attenuation, p.surface_cos_min, p.surface_cos_max)
         total = total + lobe * s_l * arc * (1.0 / math.pi)
     if p.spread is not None:
-        ratio = spread_sine(s_tv, c_tv, p.spread) / dr.maximum(s_tv, EPS)
-        total = total * dr.minimum(ratio, SPREAD_SINE_GAIN_MAX) * dr.exp(0.5 * p.spread)
+        total = total * spread_sine_gain(s_tv, c_tv, p.spread) * dr.exp(0.5 * p.spread)
     return total
 
 
