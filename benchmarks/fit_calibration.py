@@ -111,6 +111,17 @@ def pct(a, b):
     return f'{100 * a / b:.0f} %' if b else '-'
 
 
+REASONS = (('flat', 'the loss is flat along it'),
+           ('rival minima', 'the global stage found other minima'),
+           ('end of range', 'end of its range'),
+           ('albedo clip', 'where the model clips it'))
+
+
+def reason(why):
+    """The kind of a "not determined" reason (REASONS), by its words."""
+    return next((kind for kind, words in REASONS if words in why), 'other')
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--fits', type=int, default=8, help='random coats per scene')
@@ -200,7 +211,19 @@ def main(argv=None):
               f'({pct(total[1], total[0])}); {total[2]} pairs "not determined". '
               f'{clipped} of {sum(len(r) for r in cal.values())} true coats have a hair '
               'albedo kd C_h + ks at the model\'s clip in a channel, where the report gives '
-              'no interval for that channel, ks, and what trades off with them.', '',
+              'no interval for that channel, ks, and what trades off with them.', '']
+    rows = [row for recs in cal.values() for rec in recs for row in rec['rows'].values()]
+    kinds = [reason(row['why']) for row in rows if row['why']]
+    moving = [row for row in rows if row['moving']]
+    ext = [rec['extended'] for recs in cal.values() for rec in recs]
+    lines += ['Why "not determined" (a trade-off with such a parameter counted with it): '
+              + (', '.join(f'{kind} {kinds.count(kind)}' for kind, _ in REASONS + (('other', ''),)
+                           if kinds.count(kind)) or 'none') + '. '
+              f'Fits that went on past {args.iters} iterations while still moving: '
+              f'{sum(e > 0 for e in ext)} of {len(ext)} (up to {max(ext)} more); pairs whose '
+              f'interval says the fit was still moving at the ceiling (widened by its last '
+              f'step): {len(moving)}, {sum(bool(r["covered"]) for r in moving)} covering the '
+              'truth.', '',
               '## The fitted coat against the true one', '',
               'Relative L2 against the target at 256 spp (the same seed for both coats), and '
               'the target\'s own noise (half its loss against a second target). Target: the '

@@ -40,7 +40,8 @@ against the error on either side of it.
 Writes benchmarks/results/speed_vs_error.md and .png, sweeps.md and .png, and
 outline.png (strands, fake fur, curved skin, with the layer, hybrid).
 
-    .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--variant llvm_ad_rgb]
+    .venv/bin/python benchmarks/speed_vs_error.py [--quick] [--sweeps-only | --cases-only]
+        [--variant llvm_ad_rgb]
         [--rounds 3]
 """
 
@@ -477,7 +478,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--variant', default=None)
     ap.add_argument('--quick', action='store_true', help='smaller, for a smoke run')
-    ap.add_argument('--sweeps-only', action='store_true', help='only the two sweeps')
+    only = ap.add_mutually_exclusive_group()
+    only.add_argument('--sweeps-only', action='store_true', help='only the two sweeps')
+    only.add_argument('--cases-only', action='store_true',
+                      help='only the two timed cases, not the sweeps')
     ap.add_argument('--rounds', type=int, default=ROUNDS,
                     help=f'rounds of fresh processes for the render times (default {ROUNDS})')
     ap.add_argument('--child', nargs=3, help=argparse.SUPPRESS)
@@ -512,6 +516,8 @@ def main():
             outline_sheet(results, os.path.join(OUT, 'outline.png'))
             report(results, machine, os.path.join(OUT, 'speed_vs_error.md'))
             print(open(os.path.join(OUT, 'speed_vs_error.md')).read())
+        if args.cases_only:
+            return
         points = sweep(mi, 256, 256 if args.quick else 512, workdir, args.quick)
         plot_sweeps(points, os.path.join(OUT, 'sweeps.png'))
         report_sweeps(points, machine, os.path.join(OUT, 'sweeps.md'))

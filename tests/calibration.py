@@ -156,9 +156,11 @@ def calibrate_one(mi, path, truth, seed, iters=80, spp=16, target_spp=256, check
             label = f'{name}[{"rgb"[c]}]' if got.size == 3 else name
             iv = rep.interval(label, float(g))
             rows[label] = dict(truth=float(t), fitted=float(g), interval=iv,
-                               covered=None if iv is None else bool(iv[0] <= t <= iv[1]))
+                               covered=None if iv is None else bool(iv[0] <= t <= iv[1]),
+                               why=rep.undetermined.get(label), moving=label in rep.moving)
     rec = dict(rows=rows, seconds=wall, fit_seconds=r.seconds, clipped=on_the_clip(truth),
                report_seconds=r.report_seconds, iterations=len(r.losses),
+               extended=r.extended,
                converged=r.converged, truth=truth)
     if check_spp:
         fitted = {name: np.asarray(r.values[key]).ravel() for name, key in r.keys}

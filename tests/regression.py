@@ -32,6 +32,9 @@ SIGMA_RENDERS = 24
 SIGMA_FLOOR = 1e-4  # pixels without noise (the sky) still need a scale
 BLOCK = 8
 TEST_SPP = {'llvm_ad_rgb': 16, 'cuda_ad_rgb': 16, 'scalar_rgb': 4}
+# The scalar variant calls Python once per ray (~55x slower): it renders the centre
+# quarter of the film, (offset x, y), (width, height), whole blocks of BLOCK pixels
+TEST_CROP = {'scalar_rgb': ((24, 16), (48, 32))}
 SEED = 7
 
 
@@ -43,14 +46,34 @@ def reference_path(name):
     return os.path.join(HERE, 'references', name + '.exr')
 
 
-def render(name, spp, seed):
-    """The scene at RES, spp samples per pixel, in the active variant (numpy HxWx3)."""
+def render(name, spp, seed, crop=None):
+    """The scene at RES, spp samples per pixel, in the active variant (numpy HxWx3);
+    with ``crop`` ((x, y), (width, height)) only that window of the film."""
     import mitsuba as mi
     import fakefur_mi  # noqa: F401
     from fakefur_mi.scene import set_resolution
     scene = mi.load_file(scene_path(name))
     set_resolution(scene, RES)
+    if crop:
+        params = mi.traverse(scene.sensors()[0])
+        params['film.crop_offset'] = mi.ScalarPoint2u(crop[0])
+        params['film.crop_size'] = mi.ScalarVector2u(crop[1])
+        params.update()
     return np.array(mi.render(scene, spp=spp, seed=seed), dtype=np.float64)[..., :3]
+
+
+def cropped(ref, sigma, sigma_block, sigma_mean, crop):
+    """The reference's arrays in the window ``crop`` (whole blocks), and the sigma of
+    the window's mean from its blocks' (blocks taken as independent)."""
+    if not crop:
+        return ref, sigma, sigma_block, sigma_mean
+    (x, y), (w, h) = crop
+    assert x % BLOCK == y % BLOCK == w % BLOCK == h % BLOCK == 0, crop
+    window = (slice(y, y + h), slice(x, x + w))
+    blocks = sigma_block[y // BLOCK:(y + h) // BLOCK, x // BLOCK:(x + w) // BLOCK]
+    # the mean over channels, whose noise comes from the same paths: their sigmas add
+    grey = blocks.mean(axis=2)
+    return ref[window], sigma[window], blocks, float(np.sqrt(np.sum(grey ** 2)) / grey.size)
 
 
 def block_means(img):

@@ -36,12 +36,13 @@ def write_failure(name, variant, test, comp):
 def test_scene_matches_reference(name, variant):
     set_variant_or_skip(variant)
     ref, sigma, sigma_block, header = R.load_reference(name)
-    spp = R.TEST_SPP[variant]
-    test = R.render(name, spp, R.SEED)
-    assert np.all(np.isfinite(test)), 'NaN or Inf in the render'
-    c = R.compare(test, ref, sigma, sigma_block, header['fakefur_sigma_mean'], spp,
-                  header['fakefur_ref_spp'])
-    summary = (f'{name} [{variant}, {spp} spp]: worst pixel {c["worst"]} z = '
+    spp, crop = R.TEST_SPP[variant], R.TEST_CROP.get(variant)
+    ref, sigma, sigma_block, sigma_mean = R.cropped(ref, sigma, sigma_block,
+                                                    header['fakefur_sigma_mean'], crop)
+    test = R.render(name, spp, R.SEED, crop)
+    assert test.shape == ref.shape and np.all(np.isfinite(test)), 'NaN or Inf in the render'
+    c = R.compare(test, ref, sigma, sigma_block, sigma_mean, spp, header['fakefur_ref_spp'])
+    summary = (f'{name} [{variant}, {spp} spp{", cropped" if crop else ""}]: worst pixel {c["worst"]} z = '
                f'{c["worst_z"]:.2f}, mean |error| {c["mean_abs_err"]:.4g}, mean z^2 '
                f'{c["mean_z2"]:.2f}, worst 8x8 block z = {c["worst_block_z"]:.2f}, image '
                f'mean z = {c["mean_z"]:.2f} (relative {c["mean_rel_err"]:.2%})')
