@@ -18,7 +18,7 @@ RESULTS = os.path.join(HERE, 'results')
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)  # run from a checkout without installing
 
-# Table 1's lights as the scenes map them (README, "Lights"): a directional key of
+# Table 1's lights as the scenes map them (docs/case-study.md, "Lights"): a directional key of
 # irradiance 0.3 pi from the viewer's upper right, and ambient radiance 0.3.
 CASE_STUDY_LIGHTS = {
     'key': {'type': 'directional', 'direction': [1.0, -1.0, -1.0],

@@ -29,6 +29,17 @@ class Benchmark(NamedTuple):
     question: str
     runtime: str     # a full run on the development machine (2 cores)
     outputs: tuple   # files under benchmarks/results/
+    timing: str = ''  # what its times are of: TIMING's keys, '' where it times nothing
+
+
+# How a benchmark's times were taken (issue 41): as a user's call runs them.
+TIMING = {
+    'traced': 'each render traces the plugins\' Python anew, as `fakefur render` and '
+              '`mi.render` do (kernels from Dr.Jit\'s cache after a warm-up render)',
+    'frozen': 'replays of a `dr.freeze` recording, as `fakefur view`\'s frames and the '
+              'fit\'s steps run (the first calls record it)',
+    'both': 'frozen and traced side by side',
+}
 
 
 GROUPS = {
@@ -46,38 +57,38 @@ BENCHMARKS = {
                   '`--sweeps-only` 47 min (measured, beside the test suite)',
                   ('speed_vs_error.md', 'speed_vs_error.png', 'sweeps.md', 'sweeps.png',
                    'outline.png', 'sphere_fake.png', 'sphere_reference.png',
-                   'dachshund_fake.png', 'dachshund_reference.png')),
+                   'dachshund_fake.png', 'dachshund_reference.png'), timing='traced'),
         Benchmark('multibounce.py', 'Fake fur against multi-bounce strands (fibre hair, '
                   'Mitsuba hair) and single-scattering strands: floors, equal-quality time, '
-                  'memory', 'about 30 min (estimated)', ('multibounce.md', 'multibounce.png')),
+                  'memory', 'about 30 min (estimated)', ('multibounce.md', 'multibounce.png'), timing='traced'),
         Benchmark('furnace.py', 'How much light a coat of non-absorbing hair returns, with '
                   'and without multiple scattering, and the layer\'s rim',
                   'about 10 min (estimated)', ('furnace.md',)),
         Benchmark('overhead.py', 'What fakefur costs against Mitsuba\'s diffuse BSDF on the '
                   'same sphere, each configuration in a fresh process; with a spread of hair '
-                  'directions', '2.4 min (measured)', ('overhead.md',)),
+                  'directions', '2.4 min (measured)', ('overhead.md',), timing='traced'),
         Benchmark('variance.py', 'Noise per sample against a diffuse dog of the same mean',
-                  '0.5 min (measured)', ('variance.md',)),
+                  '0.5 min (measured)', ('variance.md',), timing='traced'),
         Benchmark('sampling.py', 'Does the highlight sampling pay off? Error at equal spp '
-                  'against cosine sampling', '0.3 min (measured)', ('sampling.md',)),
+                  'against cosine sampling', '0.3 min (measured)', ('sampling.md',), timing='traced'),
         Benchmark('strand_scale.py', 'How many explicit strands fit: grow, write, load and '
                   'render a full coat on the Dachshund', '0.6 min (measured)',
-                  ('strand_scale.md',)),
+                  ('strand_scale.md',), timing='traced'),
         Benchmark('view.py', '`fakefur view` in a real page (headless Chromium): first frame, '
                   'slider to frame, orbit frame rate; `--scene` for the close-up with the '
                   'layer and for a third-party mesh (benchmarks/scenes/cow.xml, '
                   'cow_layer.xml, `--res 320x240`)', '0.7 min; with a layer 1.3 min (measured)',
                   ('view_dachshund_fig4.md', 'view_dachshund_closeup.md', 'view_cow.md',
-                   'view_cow_layer.md')),
+                   'view_cow_layer.md'), timing='frozen'),
         Benchmark('layer_meshes.py', 'The fur layer\'s cost per sample against the coat '
                   'alone on meshes coarse and fine against the hair (the cow, the Dachshund, '
-                  'the Dachshund split 4x and 16x)', '5 min (measured)', ('layer_meshes.md',)),
+                  'the Dachshund split 4x and 16x)', '5 min (measured)', ('layer_meshes.md',), timing='traced'),
         Benchmark('crowd.py', 'A hundred and one Dachshunds: fake fur (with and without '
                   'the layer), the hybrid, strands grown per dog and one groom instanced, '
                   'for 1, 4, 16 and 101 dogs: memory, set-up, render, the strands\' memory '
                   'cap, error against strands; a coat per dog against one coat',
                   '28 min; `--errors-only` 3 min (measured)',
-                  ('crowd.md', 'crowd.png', 'crowd_render.png')),
+                  ('crowd.md', 'crowd.png', 'crowd_render.png'), timing='traced'),
         Benchmark('real_coat.py', 'One Dachshund at the hair densities quoted for dogs '
                   '(2,325 and 9,000 hairs per cm^2) with measured hair radii: fake fur '
                   'against strands, memory, set-up, render and error', '7 min (measured)',
@@ -86,21 +97,21 @@ BENCHMARKS = {
                   'fake fur, curved skin, the layer and strands need, from the scene dict, '
                   'to come within 2.0 mean CIEDE2000 of the converged strands over the dog '
                   '(1.2 in the interior), with peak memory', '4.5 min (measured)',
-                  ('real_coat_speed.md',)),
+                  ('real_coat_speed.md',), timing='traced'),
         Benchmark('fit_step.py', 'What a fit\'s step costs frozen (dr.freeze) and traced, '
-                  'at 32x32 and 277x277', '1 min (measured)', ('fit_step.md',)),
+                  'at 32x32 and 277x277', '1 min (measured)', ('fit_step.md',), timing='both'),
         Benchmark('fit_calibration.py', 'Does the fit\'s report tell the truth? Random coats '
                   'fitted on a sphere and the third-party cow: how often the reported 3-sigma '
                   'intervals cover the truth, the fitted coat\'s error against the true one\'s, '
                   'the report\'s share of the time; `--scan`: a two-view fit of the cow at '
                   '320x240 against the loop alone', '11 min; `--scan` about 10 min (measured)',
-                  ('fit_calibration.md', 'fit_scan.md')),
+                  ('fit_calibration.md', 'fit_scan.md'), timing='frozen'),
         Benchmark('fit_to_strands.py', 'Fake fur fitted to strand renders in one view and '
                   'light, checked in others (`--reference fibre`, `hair`: multi-bounce)',
                   'about 15 min a reference (estimated)',
                   ('fit_to_strands.md', 'fit_to_strands.png', 'fit_to_strands_fibre.md',
                    'fit_to_strands_fibre.png', 'fit_to_strands_hair.md',
-                   'fit_to_strands_hair.png')),
+                   'fit_to_strands_hair.png'), timing='frozen'),
     ],
     'Validation': [
         Benchmark('validation/opacity.py', 'MODEL.md\'s opacity alpha(E) against the coverage '
@@ -133,13 +144,13 @@ BENCHMARKS = {
     'Investigations': [
         Benchmark('investigations/layer_cost.py', 'The layer\'s cost per sample against fake '
                   'fur alone, with the bare shell as the design\'s floor',
-                  'about 15 min (estimated)', ('layer_cost.md',)),
+                  'about 15 min (estimated)', ('layer_cost.md',), timing='traced'),
         Benchmark('investigations/layer_breakdown.py', 'Figure 4 with the layer taken apart, '
                   'under path, volpath and prbvolpath (kernel times)',
-                  'about 15 min (estimated)', ('layer_breakdown.md',)),
+                  'about 15 min (estimated)', ('layer_breakdown.md',), timing='traced'),
         Benchmark('investigations/layer_calls.py', 'The shell\'s BSDF calls against the '
                   'coat\'s on the same rays, and how far its walk takes them',
-                  'about 5 min (estimated)', ('layer_calls.md',)),
+                  'about 5 min (estimated)', ('layer_calls.md',), timing='traced'),
         Benchmark('investigations/seam_profile.py', 'The hybrid\'s seam and the layer\'s rim '
                   'as mean luminance against strands', 'about 10 min (estimated)',
                   ('seam_profile.md',)),
@@ -196,15 +207,19 @@ def doc_page():
 
 
 def index_page():
-    out = [INDEX_HEAD]
+    out = [INDEX_HEAD, 'The "times" column says what a benchmark\'s times are of: '
+           + '; '.join(f'*{k}*: {v}' for k, v in TIMING.items()) + '; *-*: it times '
+           'nothing.', '']
     for group, what in GROUPS.items():
         folder = {'Headline': 'benchmarks/', 'Validation': 'benchmarks/validation/',
                   'Investigations': 'benchmarks/investigations/'}[group]
         out += [f'## {group} (`{folder}`)', '', f'{what[0].upper() + what[1:]}.', '',
-                '| script | question | run time | writes (results/) |', '|---|---|---|---|']
+                '| script | question | run time | times | writes (results/) |',
+                '|---|---|---|---|---|']
         for b in BENCHMARKS[group]:
             outs = ', '.join(f'[{n}](results/{n})' for n in b.outputs)
-            out.append(f'| `{b.script}` | {b.question} | {b.runtime} | {outs} |')
+            out.append(f'| `{b.script}` | {b.question} | {b.runtime} | {b.timing or "-"} | '
+                       f'{outs} |')
         out.append('')
     return '\n'.join(out).rstrip() + '\n'
 

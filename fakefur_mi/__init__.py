@@ -9,7 +9,7 @@ from .llvm import LLVMError, llvm_problem
 from .params import FakeFurError, srgb8_to_linear
 from .registry import fakefur_class, register
 
-__version__ = '0.2.0'
+__version__ = '0.3.0.dev0'
 __all__ = ['register', 'fakefur_class', 'srgb8_to_linear', 'FakeFurError', 'LLVMError',
            'llvm_problem', 'load_file', 'load_dict', 'with_layer']
 

@@ -283,7 +283,7 @@ def volumetric(mi, integrator):
 def warn_about_speckle(mi, scene):
     """Warn once per coat whose default ``local`` tangent is on a mesh without UVs:
     there dp/du, which the local frame's x follows, jumps from triangle to triangle,
-    and the coat speckles (README, "Fur on your own mesh")."""
+    and the coat speckles (docs/user-guide.md, "Fur on your own mesh")."""
     said = set()
     for shape in scene.shapes():
         coat = shape.bsdf()

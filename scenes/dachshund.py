@@ -11,7 +11,7 @@ The same scenes as ``scenes/dachshund_*.xml``, for users who script:
 with ``<default>`` (``density`` for all of them), as numbers or strings, and
 raises on a name the scene does not declare, as ``mi.load_file`` does.
 
-Table 1 of the case study, and how it maps to Mitsuba (README, "Lights"):
+Table 1 of the case study, and how it maps to Mitsuba (docs/case-study.md, "Lights"):
 hair area 0.15, 100 hairs, density 1.0, Kd 0.5, Ks 0.5, Kd_skin 1.0, tangent
 (1, 1, 3) (here the mesh's per-vertex hair direction instead), light position
 (1, 1, 1) and observer (1, 1, -45), ambient, diffuse and specular light 0.3,
@@ -30,10 +30,10 @@ FLOOR_Y = -4.73  # just below the paws (the mesh spans y in [-4.717, 4.717])
 # while the case study's figures are named by, and show, their fur colour.
 FIGURE_DENSITY = 20.0
 
-# The close-up's fur layer past the skin (the coat's ``shell``, README "The fur layer
-# past the skin") needs the hairs' length, which Table 1 does not give: hairs 0.3 long
-# (about 7 mm on this 28-unit dog), tapering 2:1, with Table 1's area A_h = l (r_b + r_t)
-# = 0.15. At the close-up's scale the layer stands 5-10 pixels past the outline; in the
+# The close-up's fur layer past the skin (the coat's ``shell``; docs/user-guide.md,
+# "The fur layer past the skin") needs the hairs' length, which Table 1 does not give:
+# hairs 0.3 long (about 7 mm on this 28-unit dog), tapering 2:1, with Table 1's area
+# A_h = l (r_b + r_t) = 0.15. At the close-up's scale the layer stands 5-10 pixels past the outline; in the
 # figures it would be 1-2 pixels, and they keep Goldman's skin alone.
 HAIR_LENGTH = 0.3
 HAIR_AREA = 0.15

@@ -5,7 +5,7 @@
       density 1 literally is -D density=1.
       the hair direction comes from the mesh (vertex_hair, world space).
       Colours are the sRGB 8-bit values decoded to linear (colour-science).
-      Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
+      Lights (docs/case-study.md, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
       directional irradiance of 0.3 pi. Same scene as dachshund.make_scene('fig4'). -->
 <scene version="3.0.0">
     <default name="density" value="20"/>

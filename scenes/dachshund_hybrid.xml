@@ -7,7 +7,7 @@
       The coat: hairs 0.3 long, radius 4e-4 at the root and 2e-4 at the tip, 6000 per
          unit area (D A_h = 1.08), Figure 4 colours, Kd 0.5, Ks 0.5, Kd_skin 1.0; the
          hair direction comes from the mesh (vertex_hair, world space).
-      Lights (README, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
+      Lights (docs/case-study.md, "Lights"): ambient 0.3 -> constant radiance 0.3; diffuse 0.3 -> a
       directional irradiance of 0.3 pi. Same scene as dachshund.make_scene('hybrid'). -->
 <scene version="3.0.0">
     <default name="density" value="6000"/>

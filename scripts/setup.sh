@@ -24,5 +24,6 @@ fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test,bench,fit,view]'
+# the exact versions tested (constraints.txt) within pyproject.toml's ranges
+.venv/bin/python -m pip install -q -c constraints.txt -e '.[test,bench,fit,view]'
 echo "fakefur_mi is set up in .venv"

@@ -5,6 +5,7 @@ import importlib.util
 import os
 import re
 import subprocess
+import sys
 
 import pytest
 
@@ -89,3 +90,127 @@ def test_readme_figures_come_from_results_files():
     assert len(rows) > 5
     for row in rows[1:]:
         assert 'benchmarks/results/' in row, row
+
+
+# -- references to headings: Markdown anchors and "see DOC, "Heading"" mentions ----------
+
+def slug(heading):
+    """GitHub's anchor for a heading: lower case, Markdown's marks and punctuation
+    dropped, spaces as hyphens."""
+    text = re.sub(r'[`*_]|\[([^\]]*)\]\([^)]*\)', r'\1', heading).strip().lower()
+    return re.sub(r'[^\w\- ]', '', text).replace(' ', '-')
+
+
+def headings(path, run_in=False):
+    """The headings of a Markdown file, as written (without the #s); with ``run_in``
+    also the run-in heads that name a paragraph (``**Lights.** ...``, ``- *Name* ...``)."""
+    out, fenced = [], False
+    for line in open(path).read().splitlines():
+        if line.startswith('```'):
+            fenced = not fenced
+        elif not fenced and re.match(r'#{1,6} ', line):
+            out.append(line.lstrip('#').strip())
+        elif not fenced and run_in:
+            out += re.findall(r'^(?:- )?\*\*?([^*]+)\*', line)
+    return out
+
+
+def missing_anchors(page):
+    """(target#anchor, line) of the page's links to a heading that its file lacks."""
+    out = []
+    base = os.path.dirname(os.path.join(ROOT, page))
+    for i, line in enumerate(open(os.path.join(ROOT, page)).read().splitlines(), 1):
+        for target in re.findall(r'\]\(([^)\s]+)\)', line):
+            if target.startswith(('http:', 'https:', 'mailto:')) or '#' not in target:
+                continue
+            path, anchor = target.split('#', 1)
+            path = os.path.join(base, path) if path else os.path.join(ROOT, page)
+            if path.endswith('.md') and os.path.isfile(path) and \
+                    anchor not in {slug(h) for h in headings(path)}:
+                out.append((target, i))
+    return out
+
+
+# a mention: README, "Heading" / MODEL.md, "Heading" / docs/user-guide.md "Heading"
+MENTION = re.compile(r'\b(README|(?:docs/)?[A-Za-z-]+\.md),? (?:section )?"([^"]{3,100})"')
+
+
+def mention_file(name):
+    for candidate in (name if name.endswith('.md') else name + '.md',
+                      os.path.join('docs', os.path.basename(name))):
+        if os.path.isfile(os.path.join(ROOT, candidate)):
+            return os.path.join(ROOT, candidate)
+    return None
+
+
+def missing_mentions(path):
+    """(doc, heading) of the mentions in a file (comments and docstrings joined across
+    their line breaks) of a heading that the document does not have."""
+    text = re.sub(r'\s*\n\s*(?:#+ |// |\* )?', ' ', open(path).read())
+    out = []
+    for doc, heading in MENTION.findall(text):
+        target = mention_file(doc)
+        heading = re.sub(r'\s+', ' ', heading)
+        if target is None or not any(h.lower().startswith(heading.lower())
+                                     for h in headings(target, run_in=True)):
+            out.append((doc, heading))
+    return out
+
+
+def sources():
+    return [p for p in tracked('.') if p.endswith(('.py', '.md', '.xml', '.toml', '.sh'))
+            and not p.startswith(('benchmarks/results/', 'docs/benchmarks.md'))
+            and p != 'tests/test_docs.py']  # its own examples
+
+
+@pytest.mark.parametrize('page', PAGES)
+def test_anchors_lead_to_headings(page):
+    assert missing_anchors(page) == []
+
+
+def test_mentions_of_a_heading_name_one_that_exists():
+    missing = {p: m for p in sources() if (m := missing_mentions(os.path.join(ROOT, p)))}
+    assert missing == {}
+
+
+def test_heading_checks_find_what_is_not_there(tmp_path, monkeypatch):
+    (tmp_path / 'a.md').write_text('# A\n\n## The `fit` command: options\n\nsee [x](a.md#the-fit-'
+                                   'command-options), [y](#nowhere), [z](a.md#a)\n')
+    monkeypatch.setattr(sys.modules[__name__], 'ROOT', str(tmp_path))
+    assert [t for t, _ in missing_anchors('a.md')] == ['#nowhere']
+    (tmp_path / 'b.py').write_text('# as in a.md, "The `fit`\n# command" and a.md, "Lights"; '
+                                   'a.md, "Run in"\n')
+    assert missing_mentions(str(tmp_path / 'b.py')) == [('a.md', 'Lights'), ('a.md', 'Run in')]
+    (tmp_path / 'a.md').write_text('# A\n\n**Lights.** Two.\n\n- *Run in* heads\n')
+    assert missing_mentions(str(tmp_path / 'b.py')) == [('a.md', 'The `fit` command')]
+
+
+def suite_times(text):
+    """The whole suite's and the quick tier's minutes that a page quotes."""
+    whole = re.findall(r'(\d+(?:\.\d+)?) min(?:utes)?(?: alone)? on 2 cores', text)
+    quick = re.findall(r'quick tier[^\n]*?(\d+(?:\.\d+)?) min', text)
+    return frozenset(whole), frozenset(quick)
+
+
+def test_the_pages_quote_one_suite_time():
+    pages = ['README.md', 'CONTRIBUTING.md', os.path.join('docs', 'testing.md')]
+    got = {p: suite_times(open(os.path.join(ROOT, p)).read()) for p in pages}
+    assert all(len(w) == 1 and len(q) == 1 for w, q in got.values()), got
+    assert len({w for w, _ in got.values()}) == 1 and len({q for _, q in got.values()}) == 1, got
+
+
+def test_the_changelog_goes_by_version():
+    """Its sections are versions, newest first, the first one fakefur_mi.__version__ (a
+    .dev0 one "unreleased"); pyproject.toml and CITATION.cff do not write it again."""
+    import fakefur_mi
+    text = open(os.path.join(ROOT, 'CHANGELOG.md')).read()
+    versions = re.findall(r'^## (\d+)\.(\d+)\.(\d+) \(([^)]*)\)$', text, flags=re.M)
+    assert len(versions) == len(re.findall(r'^## ', text, flags=re.M)) >= 2
+    numbers = [tuple(map(int, v[:3])) for v in versions]
+    assert numbers == sorted(numbers, reverse=True)
+    base, _, dev = fakefur_mi.__version__.partition('.dev')
+    assert '.'.join(versions[0][:3]) == base
+    assert (versions[0][3] == 'unreleased') == bool(dev)
+    assert not re.search(r'^version = "', open(os.path.join(ROOT, 'pyproject.toml')).read(),
+                         re.M)
+    assert not re.search(r'^version:', open(os.path.join(ROOT, 'CITATION.cff')).read(), re.M)

@@ -1,10 +1,12 @@
 """A package, not a checkout: a wheel installed into a fresh virtual environment.
 
-Builds the wheel, installs it (the base install, no extras) into a new venv and
-runs the installed ``fakefur`` from a folder outside the checkout: the default
-scene renders (its scene and mesh come from the package), ``fakefur fit`` names
-the extra it needs before doing any work, and the ``mitsuba`` entry point is
-declared. Slow (a venv and an install from pip's cache): about a minute.
+Builds the wheel, installs it (the base install, no extras) into a new venv beside
+another numpy than constraints.txt's (NUMPY_BESIDE, which pyproject.toml's range
+allows: a library must not pin its users) and runs the installed ``fakefur`` from a
+folder outside the checkout: the default scene renders (its scene and mesh come from
+the package), ``fakefur fit`` names the extra it needs before doing any work, and the
+``mitsuba`` entry point is declared. The build itself warns of nothing. Slow (a venv
+and an install from pip's cache): about a minute.
 """
 
 import os
@@ -16,6 +18,7 @@ import numpy as np
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NUMPY_BESIDE = '2.3.5'  # the lower end of the range, a minor version below the pinned
 
 
 def run(cmd, **kw):
@@ -28,19 +31,38 @@ def run(cmd, **kw):
 def installed(tmp_path_factory):
     base = tmp_path_factory.mktemp('pkg')
     dist = base / 'dist'
-    run([sys.executable, '-m', 'pip', 'wheel', '--no-deps', '-q', '-w', str(dist), ROOT])
+    build = run([sys.executable, '-m', 'pip', 'wheel', '--no-deps', '-v', '-w', str(dist),
+                 ROOT])
     wheels = list(dist.glob('fakefur_mi-*.whl'))
     assert len(wheels) == 1
     env_dir = base / 'venv'
     venv.create(env_dir, with_pip=True)
     py = env_dir / 'bin' / 'python'
-    run([str(py), '-m', 'pip', 'install', '-q', str(wheels[0])])
-    return base, env_dir
+    run([str(py), '-m', 'pip', 'install', '-q', str(wheels[0]), f'numpy=={NUMPY_BESIDE}'])
+    return base, env_dir, build.stdout + build.stderr
+
+
+def test_the_build_warns_of_nothing(installed):
+    """No setuptools warning (a data folder not in ``packages``, a deprecated licence
+    table) in the wheel's build log."""
+    log = installed[2]
+    warnings = [line.strip() for line in log.splitlines()
+                if ('Warning' in line or 'warning:' in line.lower() or '!!' in line)
+                and 'byte-compiling is disabled' not in line]  # pip's own, for wheels
+    assert warnings == [], warnings[:10]
+
+
+def test_the_wheel_installs_beside_another_numpy(installed):
+    _, env_dir, _ = installed
+    r = run([str(env_dir / 'bin' / 'python'), '-c', 'import numpy; print(numpy.__version__)'])
+    pinned = [line.split('==')[1] for line in open(os.path.join(ROOT, 'constraints.txt'))
+              if line.startswith('numpy==')]
+    assert r.stdout.strip() == NUMPY_BESIDE and pinned and pinned[0] != NUMPY_BESIDE
 
 
 def test_wheel_ships_the_scenes(installed):
     import zipfile
-    base, _ = installed
+    base = installed[0]
     names = zipfile.ZipFile(next((base / 'dist').glob('*.whl'))).namelist()
     for f in ('fakefur_mi/scenes/dachshund_fig4.xml', 'fakefur_mi/scenes/dachshund.py',
               'fakefur_mi/scenes/meshes/dachshund.ply', 'fakefur_mi/scenes/make_dachshund.py',
@@ -50,7 +72,7 @@ def test_wheel_ships_the_scenes(installed):
 
 
 def test_installed_render_from_anywhere(installed, tmp_path):
-    base, env_dir = installed
+    base, env_dir = installed[:2]
     clean = {k: v for k, v in os.environ.items() if k not in ('PYTHONPATH', 'VIRTUAL_ENV')}
     r = run([str(env_dir / 'bin' / 'fakefur'), 'render', '--res', '48x24', '--spp', '4'],
             cwd=tmp_path, env=clean)
