@@ -73,7 +73,8 @@ def intent_directions(vertices, comb=None, origin=None, down=DEFAULT_DOWN,
     else:
         c = np.asarray(comb if comb is not None else default_comb(vertices, up), np.float64)
         if not np.all(np.isfinite(c)) or np.linalg.norm(c) < 1e-12:
-            raise CombError(f'the comb direction must be a non-zero vector, got {tuple(c)}')
+            raise CombError('the comb direction must be a non-zero vector, got '
+                            + ', '.join(f'{x:g}' for x in np.ravel(c)))
         d = np.broadcast_to(_unit(c), vertices.shape)
     return d - down * up
 

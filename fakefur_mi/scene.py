@@ -96,17 +96,54 @@ def root_cause(exc):
     return exc
 
 
+def _element_filename(where):
+    """The ``filename`` of the XML element at ``where`` ('scene.xml (line 3, col 6)'),
+    if it names one within its first lines."""
+    m = re.fullmatch(r'(.+) \(line (\d+), col \d+\)', where)
+    try:
+        with open(m.group(1)) as fh:
+            lines = fh.read().splitlines()[int(m.group(2)) - 1:int(m.group(2)) + 4]
+    except (AttributeError, OSError, UnicodeDecodeError):
+        return None
+    got = re.search(r'name="filename"\s+value="([^"]+)"', ' '.join(lines))
+    return got.group(1) if got else None
+
+
 def mitsuba_message(exc):
     """One line from a Mitsuba loading or rendering error (it may hold a plugin's
     traceback, or wrap the error raised inside a kernel)."""
     if 'see above' in str(exc) or not str(exc).strip():
         exc = root_cause(exc)
     text = str(exc).strip()
-    last = text.splitlines()[-1] if text else type(exc).__name__
-    first = text.splitlines()[0] if text else ''
-    where = re.search(r'(?:At|Error while loading) (.+?\(line \d+, col \d+\))', first)
+    lines = text.splitlines()
+    last = lines[-1] if text else type(exc).__name__
+    first = lines[0] if text else ''
+    where = re.search(r'(?:At|Error while loading|While loading) (.+?\(line \d+, col \d+\))',
+                      first)
+    items = [line.strip()[2:] for line in lines[1:] if line.strip().startswith('- ')]
+    if items and first.rstrip().endswith(':'):
+        # a message and its list ("Found 1 unreferenced property in ...:\n  - integer
+        # "max_depth": 6"): the message, then the items
+        head = re.sub(r'^\[[\w.]+:\d+\] ', '', first).rstrip(': ')
+        head = re.sub(r'^(?:At|Error while loading|While loading) .+?\(line \d+, col \d+\)'
+                      r':? ', '', head)
+        last = f'{head}: ' + '; '.join(items)
     last = re.sub(r'^\w*Error: ', '', last)
     last = re.sub(r'^\[[\w.]+:\d+\] ', '', last)
+    # an image a bitmap texture cannot read (truncated, corrupt, not an image): which
+    # file, from the scene's element that Mitsuba points at, and that it is the image
+    if 'plugin of type "bitmap"' in text:
+        detail = re.sub(r'^.*?plugin of type "bitmap": ', '', last)
+        detail = re.sub(r'\[[\w.]+(?::\d+)?\] |Bitmap: |Fatal libpng error: ', '', detail)
+        detail = re.sub(r'\[[0-9A-F]{2}\]|[^ -~]', '', detail)[:100]  # the file's bytes
+        image = _element_filename(where.group(1)) if where else None
+        last = ((f'image "{image}"' if image else 'the bitmap texture\'s image')
+                + f' cannot be read: a truncated or corrupt file, or not an image ({detail})')
+    # an empty mesh file: Mitsuba cannot map zero bytes to memory
+    unmapped = re.search(r'\[MemoryMappedFile\] Could not map "([^"]+)" to memory', last)
+    if unmapped and os.path.isfile(unmapped.group(1)) and \
+            os.path.getsize(unmapped.group(1)) == 0:
+        last = f'mesh "{unmapped.group(1)}" is empty'
     unused = re.findall(r'\$(\w+)=', text)
     if 'unused parameters' in text and unused:
         return ('the scene declares no parameter ' + ', '.join(f'"{u}"' for u in unused)

@@ -56,6 +56,7 @@ SLIDER = {
     'surface_cos_min': ('linear', -1.0, 1.0), 'surface_cos_max': ('linear', -1.0, 1.0),
     'lift': ('linear', 0.0, 90.0), 'spread': ('linear', 0.0, 30.0),
 }
+LOG_REACH = 100.0        # a log slider reaches this factor either side of the scene's value
 MAX_SIDE = 2048          # a film side the viewer takes at most (4 Mpixel: ~2 s a frame)
 MAX_SPP = 65536
 MAX_HAIR_COUNT = 1000    # the slider's end (any count >= 1 is accepted)
@@ -275,8 +276,10 @@ class View:
             v = float(p[key][0])
             if kind == 'linear':
                 lo, hi = min(lo, v), max(hi, v)
-            else:
-                lo, hi = min(lo, v) if v > 0 else lo, max(hi, v)
+            elif v > 0:  # a log slider: LOG_REACH either side of the scene's value at least
+                lo, hi = min(lo, v / LOG_REACH), max(hi, v * LOG_REACH)
+            lo = lo if par.lo is None else max(lo, par.lo)
+            hi = hi if par.hi is None else min(hi, par.hi)
             self._float_control(prefix, group, name, par.doc, v, kind, lo, hi,
                                 (par.lo, par.hi), write_prop,
                                 reload=regrow and name in LAYER_HEIGHT_PARAMS)

@@ -52,6 +52,22 @@ def camera(count):
     return mi.ScalarTransform4f().look_at(origin=origin, target=[0, 0, 0], up=[0, 1, 0])
 
 
+def number(name, value):
+    """A -D value as a float, or one line that names it."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'crowd: "{name}" must be a number, got "{value}"') from None
+
+
+def whole(name, value):
+    """A -D value as a whole number, or one line that names it."""
+    x = number(name, value)
+    if not math.isfinite(x) or x != int(x):
+        raise ValueError(f'crowd: "{name}" must be a whole number, got "{value}"')
+    return int(x)
+
+
 def make_scene(count=101, seed=0, layer=False, instanced=None, width=960, height=540,
                spp=16, density=HYBRID_COAT['density']):
     """The crowd of ``count`` dogs; ``layer``: the fur layer, over dogs that are meshes
@@ -59,10 +75,11 @@ def make_scene(count=101, seed=0, layer=False, instanced=None, width=960, height
     ``instance``s, else a mesh per dog; ``density``: the coat's full D (hairs per unit
     area; the mesh is about 3 cm to the unit, docs/design-notes.md)."""
     import mitsuba as mi
-    count = int(count)
+    count, seed, width, height, spp = (whole(n, v) for n, v in (
+        ('count', count), ('seed', seed), ('width', width), ('height', height), ('spp', spp)))
     if not 1 <= count <= 101:
         raise ValueError(f'crowd: "count" must be 1 to 101, got {count}')
-    if not float(density) > 0:
+    if not number('density', density) > 0:
         raise ValueError(f'crowd: "density" must be > 0 (hairs per unit area), got {density}')
     instanced = not layer if instanced is None else bool(instanced)
     if layer and instanced:

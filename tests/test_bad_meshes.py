@@ -150,6 +150,42 @@ def test_render_refuses_a_furred_mesh_of_no_area(tmp_path):
         assert not (tmp_path / 'r.exr').exists()
 
 
+BAD_FILES = {   # name: (bytes, the shape or texture that reads it, what the line says)
+    'empty.obj': (b'', 'obj', 'mesh "{path}" is empty'),
+    'garbage.ply': (b'ply\nformat garbage\n', 'ply', 'invalid PLY header'),
+    'truncated.png': (b'\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR\x00\x00', 'bitmap',
+                      'image "{path}" cannot be read: a truncated or corrupt file, or not '
+                      'an image'),
+    'text.png': (b'not an image\n' * 3, 'bitmap', 'image "{path}" cannot be read'),
+}
+
+
+@pytest.mark.parametrize('name', list(BAD_FILES))
+def test_render_names_a_bad_file_in_one_line(tmp_path, name):
+    """An empty mesh, a garbled one, a truncated or false image: one line of ours that
+    names the file and says what is wrong with it (not Mitsuba's '[MemoryMappedFile]
+    Could not map' or libpng's bytes), and nothing written."""
+    data, kind, words = BAD_FILES[name]
+    path = tmp_path / name
+    path.write_bytes(data)
+    if kind == 'bitmap':
+        shape = ('<shape type="sphere"><bsdf type="fakefur"><texture type="bitmap" '
+                 f'name="hair_color">\n<string name="filename" value="{path}"/></texture>'
+                 '</bsdf></shape>')
+    else:
+        shape = (f'<shape type="{kind}"><string name="filename" value="{path}"/>'
+                 '<bsdf type="fakefur"/></shape>')
+    xml = tmp_path / 'scene.xml'
+    xml.write_text(f'<scene version="3.0.0">\n    {shape}\n</scene>\n')
+    r = fakefur('render', str(xml), '-o', str(tmp_path / 'r.exr'), '--variant', 'scalar_rgb')
+    lines = [l for l in r.stderr.splitlines() if l.startswith('fakefur: error')]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert lines[0].startswith(f'fakefur: error: cannot load "{xml}": ') and \
+        words.format(path=path) in lines[0], lines[0]
+    assert 'MemoryMappedFile' not in lines[0] and 'libpng' not in lines[0]
+    assert 'Traceback' not in r.stderr and not (tmp_path / 'r.exr').exists()
+
+
 def test_a_local_tangent_on_a_mesh_without_uvs_is_warned_about(capfd):
     """The default tangent_space "local" on the cow (no UVs) speckles: the package's
     loaders say so once per coat, naming the comb; a combed coat, or a mesh with UVs,

@@ -113,6 +113,10 @@ def test_define_and_python_scene(tmp_path):
 BAD = [
     (['render', 'no/such/scene.xml'], 'argument scene: "no/such/scene.xml" does not exist'),
     (['render', '{malformed}', '--variant', 'scalar_rgb'], 'cannot load'),
+    # Mitsuba's multi-line error keeps its first line: what and where, then the list
+    (['render', '{path}', '-D', 'integrator=direct', '--variant', 'scalar_rgb'],
+     'path.xml (line 3, col 6): Found 1 unreferenced property in integrator plugin of type "direct": '
+     'integer "max_depth": 6'),
     (['render', SCENE, '--variant', 'llvm_ad_rbg'], 'unknown variant "llvm_ad_rbg"'),
     (['render', SCENE, '-D', 'density'], 'argument -D: bad value "density": expected name=value'),
     (['render', SCENE, '-D', 'densty=3'], 'the scene declares no parameter "densty"'),
@@ -131,10 +135,20 @@ BAD = [
 ]
 
 
+PATH_SCENE = '''<scene version="3.0.0">
+    <default name="integrator" value="path"/>
+    <integrator type="$integrator"><integer name="max_depth" value="6"/></integrator>
+    <shape type="sphere"><bsdf type="diffuse"/></shape>
+</scene>
+'''
+
+
 @pytest.mark.parametrize('args,message', BAD, ids=[str(i) for i in range(len(BAD))])
 def test_bad_input_is_one_line(tmp_path, args, message):
-    args = [a if a != '{malformed}' else str(tmp_path / 'bad.xml') for a in args]
+    files = {'{malformed}': 'bad.xml', '{path}': 'path.xml'}
+    args = [str(tmp_path / files[a]) if a in files else a for a in args]
     (tmp_path / 'bad.xml').write_text('<scene version="3.0.0"><shape type="sphere">')
+    (tmp_path / 'path.xml').write_text(PATH_SCENE)
     r = fakefur(*args, cwd=tmp_path)
     assert message in error_line(r), r.stderr
     assert not os.path.exists(tmp_path / 'renders')

@@ -131,7 +131,7 @@ def test_bad_comb_input():
     for kwargs, message in (({'lift': 90.0}, r'"lift" must be in \[0, 90\)'),
                             ({'down': -1.0}, r'"down" must be >= 0'),
                             ({'smooth': 0.0}, r'"smooth" must be > 0'),
-                            ({'comb': (0, 0, 0)}, 'non-zero vector')):
+                            ({'comb': (0, 0, 0)}, 'non-zero vector, got 0, 0, 0$')):
         with pytest.raises(CombError, match=message):
             comb_field(v, f, **kwargs)
     with pytest.raises(CombError, match='triangles of shape'):

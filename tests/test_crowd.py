@@ -218,6 +218,9 @@ def test_the_crowd_renders_in_every_variant(variant):
 @pytest.mark.parametrize('defines,message', [
     (['count=0'], '"count" must be 1 to 101, got 0'),
     (['count=1', 'density=-5'], '"density" must be > 0'),
+    (['count=abc'], '"count" must be a number, got "abc"'),
+    (['count=2.5'], '"count" must be a whole number, got "2.5"'),
+    (['count=1', 'density=thick'], '"density" must be a number, got "thick"'),
 ])
 def test_bad_define_is_one_line(tmp_path, defines, message):
     args = [a for define in defines for a in ('-D', define)]

@@ -214,3 +214,27 @@ def test_the_changelog_goes_by_version():
     assert not re.search(r'^version = "', open(os.path.join(ROOT, 'pyproject.toml')).read(),
                          re.M)
     assert not re.search(r'^version:', open(os.path.join(ROOT, 'CITATION.cff')).read(), re.M)
+
+
+def cut_sentences(page):
+    """Paragraphs that a cut left behind: one ending with a colon before nothing it
+    introduces (a heading, "See ...", the end), or one starting mid-sentence (a word in
+    lower case, not after a formula or code block that it goes on from)."""
+    text = re.sub(r'```.*?```', '```', open(os.path.join(ROOT, page)).read(), flags=re.S)
+    blocks = [b for b in re.split(r'\n\s*\n', text) if b.strip()]
+    out = []
+    for before, block, after in zip([''] + blocks, blocks, blocks[1:] + ['']):
+        if block.startswith(('    ', '|', '- ', '* ', '#', '![', '<', '```', '>')) or \
+                re.match(r'\d+\. ', block):
+            continue
+        if block.rstrip().endswith(':') and (not after or after.startswith(('#', 'See '))):
+            out.append(block.strip()[-60:])
+        elif re.match(r'[a-z]+[ ,.;:]', block) and \
+                not before.startswith(('    ', '```', '- ', '* ')):
+            out.append(block.strip()[:60])
+    return out
+
+
+@pytest.mark.parametrize('page', [p for p in PAGES if p != os.path.join('docs', 'benchmarks.md')])
+def test_no_sentence_is_cut_off(page):  # (docs/benchmarks.md: the results as written)
+    assert cut_sentences(page) == []

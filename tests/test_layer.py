@@ -942,3 +942,12 @@ def test_a_coat_that_asks_for_the_layer_says_so_under_mitsubas_own_loader(varian
     grown = fakefur_mi.load_dict(d)
     mi.render(grown, spp=1)
     assert 'asks for the fur layer' not in logged()
+    # a coat without an id (nested in XML) is named as one, not as 'the coat ""'
+    mi.render(mi.load_string('''<scene version="3.0.0"><integrator type="path"/>
+        <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="4"/>
+        <integer name="height" value="4"/></film></sensor><emitter type="constant"/>
+        <shape type="sphere"><bsdf type="fakefur"><boolean name="shell" value="true"/>
+        <float name="length" value="0.1"/><float name="radius_base" value="0.01"/>
+        <float name="radius_tip" value="0.005"/></bsdf></shape></scene>'''), spp=1)
+    log = logged()
+    assert 'fakefur: a coat without an id asks for the fur layer' in log and '""' not in log

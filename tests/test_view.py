@@ -56,6 +56,22 @@ def test_a_control_for_every_fakefur_parameter(view):
                                                         abs=1e-3)
 
 
+def test_a_log_slider_reaches_past_the_scenes_value(variant_llvm_ad_rgb):
+    """At a real coat's density (20925, benchmarks/real_coat.py) the density slider ran
+    from 0.01 to exactly the scene's value: it could not raise it. A log slider reaches
+    a factor LOG_REACH either side of the scene's value, and no slider leaves the
+    parameter's range in params.py."""
+    from fakefur_mi.viewer import LOG_REACH, View
+    s = specs(View(XML, defines={'density': '20925'}, res=RES, spp=4))
+    d = s['dog.bsdf.density']
+    assert d['value'] == 20925 and d['max'] >= LOG_REACH * 20925 and d['min'] <= 209.25
+    for name, par in FLOAT_PARAMS.items():
+        c = s.get(f'dog.bsdf.{name}')
+        if c is not None:
+            assert (par.lo is None or c['min'] >= par.lo) and \
+                (par.hi is None or c['max'] <= par.hi), (name, c)
+
+
 @pytest.mark.parametrize('values, words', [
     ({'dog.bsdf.shadow': 1.5}, ['"shadow"', '[0, 1]', '1.5']),
     ({'dog.bsdf.density': -1.0}, ['"density"', '>= 0', '-1']),

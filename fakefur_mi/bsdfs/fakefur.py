@@ -494,8 +494,10 @@ class FakeFurBSDF:
         would have grown the layer."""
         if not self.m_layer_warned:
             self.m_layer_warned = True
+            # a BSDF knows no shape; one nested without an id has the id ""
+            name = f'the coat "{self.id()}"' if self.id() else 'a coat without an id'
             mi.Log(mi.LogLevel.Warn,
-                   f'fakefur: the coat "{self.id()}" asks for the fur layer ("shell"), '
+                   f'fakefur: {name} asks for the fur layer ("shell"), '
                    'which this scene has not got: Mitsuba\'s own loaders cannot add its '
                    'shell. Load the scene with fakefur_mi.load_file / load_dict (or '
                    'fakefur_mi.with_layer), or render it with the fakefur command')
