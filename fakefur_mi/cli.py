@@ -241,7 +241,7 @@ def cmd_figures(args):
 
 def cmd_fit(args):
     import numpy as np
-    from .fit import FitError, fit, fitted_xml, plot_fit, pyplot
+    from .fit import EXTEND_MAX, FitError, fit, fitted_xml, plot_fit, pyplot
     from .images import atomic_outputs
     from .scene import pick_ad_variant
     try:
@@ -287,6 +287,11 @@ def cmd_fit(args):
             print(f'fakefur:   {line}', file=sys.stderr)
     for w in (report.warnings() if report else []):
         print(f'fakefur: warning: {w}', file=sys.stderr)
+    if result.extended:
+        print(f'fakefur: the fit was still moving when its {len(result.losses) - result.extended}'
+              f' iterations (--iters) were spent: it went on for {result.extended} more '
+              f'(at most {EXTEND_MAX:g}x --iters more, as far as its last step went)',
+              file=sys.stderr)
     if not result.converged and not result.interrupted:
         print(f'fakefur: warning: the loss was still falling beyond its noise after '
               f'{len(result.losses)} iterations: more --iters would lower it',

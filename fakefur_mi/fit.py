@@ -733,8 +733,9 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
             start, stage = got
     bar = Progress(iters, 'fit') if progress else None
     losses, rounds, polished, done = [], 0, None, 0
+    budget, extended = iters, 0   # iterations allowed now; iterations added past iters
     while True:
-        run = _local_stage(prob, start, iters - done, base_lr, spp, seed + 1 + done, stop,
+        run = _local_stage(prob, start, budget - done, base_lr, spp, seed + 1 + done, stop,
                            bar, top=1.0 if rounds == 0 else ROUND_LR)
         losses += run['losses']
         done += len(run['losses'])
@@ -753,13 +754,22 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
             mean, polished = got
         rounds += 1
         # the step went further than its noise: the fit was still on its way; go on
-        # from where it stepped to, while iterations are left
-        if (interrupted or not polished.kept or polished.moved <= POLISH_CONVERGED
-                or iters - done < 2 * PLATEAU_WINDOW or rounds >= MAX_ROUNDS):
+        # from where it stepped to, while iterations are left, and past --iters up to a
+        # ceiling that grows with how far the step went (EXTEND_*)
+        if interrupted or not polished.kept or polished.moved <= POLISH_CONVERGED:
             break
+        if budget - done < 2 * PLATEAU_WINDOW or rounds >= MAX_ROUNDS:
+            more = extension(iters, extended, polished.moved)
+            if not more:
+                break
+            extended += more
+            budget = done + more
+            if bar:
+                bar.total += more
+                bar.label = 'fit (still moving: going on)'
         start = {k: np.array(v) for k, v in mean.items()}
-    if bar and done < iters and not interrupted:
-        bar.step(iters - done)
+    if bar and done < budget and not interrupted:
+        bar.step(budget - done)
     seconds = time.perf_counter() - t0
     if not losses:
         raise FitError('the fit was interrupted before its first iteration; nothing to write')
@@ -793,6 +803,7 @@ def fit_scene(scene, target, names, iters=100, spp=8, lr=0.05, seed=0, progress=
                             len(losses) >= 2 * window and _plateau(losses[:tail_from] or losses,
                                                                    window)))
     result.plateau_at, result.rounds = plateau_at, rounds
+    result.extended = max(done - iters, 0)  # iterations past --iters (EXTEND_*)
     dr.eval()
     return result
 
@@ -812,12 +823,27 @@ POLISH_RENDERS = 8
 POLISH_CHECKS = 12
 # a kept step that moved a parameter by more than POLISH_CONVERGED standard deviations of
 # its noise says the fit was still on its way: Adam goes on from there (its learning
-# rate from ROUND_LR of the first's), MAX_ROUNDS runs at most, within --iters
+# rate from ROUND_LR of the first's), MAX_ROUNDS runs at most within --iters
 POLISH_CONVERGED = 3.0
 ROUND_LR = 0.5
 MAX_ROUNDS = 3
+# Past --iters: a fit still moving when its iterations are spent goes on, a round of
+# EXTEND_ROUND of them at a time, up to a ceiling of EXTEND_MAX x --iters more in all
+# that scales with what is left to gain: the last kept step's move, in units of
+# POLISH_CONVERGED, less the one that counts as arrived (4.5 sigma: half --iters more).
+# At the ceiling the report gives the interval it has, saying the fit was still moving.
+EXTEND_ROUND = 0.5
+EXTEND_MAX = 2.0
 POLISH_SIGMAS = 2.0
 TRUST = {'log': np.log(2.0), 'unit': 0.25, 'free': 0.5}
+
+
+def extension(iters, extended, moved):
+    """The iterations a fit still moving by ``moved`` sigma goes on for after ``iters``
+    and ``extended`` more (0 at the ceiling; see EXTEND_*)."""
+    ceiling = int(iters * min(EXTEND_MAX, moved / POLISH_CONVERGED - 1.0))
+    more = min(max(int(iters * EXTEND_ROUND), 2 * PLATEAU_WINDOW), ceiling - extended)
+    return more if more >= PLATEAU_WINDOW else 0
 
 
 class Polished:
@@ -962,17 +988,20 @@ class Report:
 
     ``undetermined``: {label: why} for the directions the local curvature cannot
     measure (3 sigma beyond UNDETERMINED, or another minimum of the global stage that
-    fits within noise); ``trade_offs``: [(parameter names, eigenvalue)] for the groups
+    fits within noise), a value on its range's end or the albedo's clip;
+    ``moving``: {label: m} for a fit still moving at its ceiling, its last step m sigma,
+    whose interval is widened by m sigma; ``trade_offs``: [(parameter names, eigenvalue)] for the groups
     of parameters that trade off and leave one of them weakly constrained; ``weak``:
     labels whose 3 sigma exceed WEAK.
     """
 
     def __init__(self, sigma, trade_offs, weak, kinds, averaged, parts=None,
-                 undetermined=None):
+                 undetermined=None, moving=None):
         self.sigma, self.trade_offs, self.weak = sigma, trade_offs, weak
         self.kinds, self.averaged = kinds, averaged
         self.parts = parts or {}
         self.undetermined = undetermined or {}
+        self.moving = moving or {}
 
     def _fmt(self, label, x):
         if self.kinds[label] == 'log':
@@ -984,7 +1013,7 @@ class Report:
         its latent), or None where the target does not determine it."""
         if label in self.undetermined:
             return None
-        d = 3 * self.sigma[label]
+        d = (3 + self.moving.get(label, 0.0)) * self.sigma[label]
         if self.kinds[label] == 'log':
             return value * np.exp(-d), value * np.exp(d)
         return value - d, value + d
@@ -995,6 +1024,12 @@ class Report:
             if label in self.undetermined:
                 out.append(f'{label}: not determined by the target '
                            f'({self.undetermined[label]})')
+                continue
+            if label in self.moving:
+                m = self.moving[label]
+                out.append(f'{label}: +-{self._fmt(label, (3 + m) * s)} (3 sigma and the '
+                           f'{m:.0f} sigma its last step moved: still moving at the '
+                           'ceiling of iterations; give more --iters)')
                 continue
             out.append(f'{label}: +-{self._fmt(label, 3 * s)} (3 sigma)'
                        + ('  <- weakly constrained' if label in self.weak else ''))
@@ -1252,11 +1287,12 @@ def identifiability(prob, spp, seed, averaged=None, tail=None, grads=None, stage
             if m != j and abs(corr[j, m]) > BOUND_CORRELATION:
                 undetermined.setdefault(other, f'it trades off with {label}, which is at '
                                                f'the end of its range ({end:g})')
+    # still moving at the extension's ceiling: the interval it has, widened by the last
+    # step's move (not "not determined": the target does tell, the fit had not arrived)
+    moving = {}
     if polished is not None and polished.kept and polished.moved > POLISH_CONVERGED:
-        for label, m in polished.moved_by.items():
-            if m > POLISH_CONVERGED:
-                undetermined.setdefault(label, f'the fit was still moving: its last step '
-                                               f'moved it {m:.0f} sigma; give more --iters')
+        moving = {label: m for label, m in polished.moved_by.items()
+                  if m > POLISH_CONVERGED}
     clipped = _clipped_albedo(prob, dirs)
     for j, (label, _, _) in enumerate(dirs):
         if label not in clipped:
@@ -1269,7 +1305,8 @@ def identifiability(prob, spp, seed, averaged=None, tail=None, grads=None, stage
     # a trade-off matters where it leaves a parameter weakly constrained
     weak_names = {latents[i].name for label, i, _ in dirs if label in weak}
     groups = [g for g in groups if weak_names & set(g[0])]
-    return Report(sigma, groups, weak, kinds, averaged, parts, undetermined)
+    return Report(sigma, groups, weak, kinds, averaged, parts, undetermined,
+                  {k: m for k, m in moving.items() if k not in undetermined})
 
 
 # -- writing the fitted scene ---------------------------------------------------
