@@ -491,8 +491,9 @@ def build_parser():
     p.add_argument('--params', required=True, metavar='a,b,...',
                    help='fakefur parameters to fit, e.g. hair_color,density')
     p.add_argument('--iters', type=positive_int, default=100,
-                   help='Adam iterations at most (default 100): the fit stops sooner once '
-                        'its loss no longer falls beyond its noise')
+                   help='Adam iterations (default 100): the fit stops sooner once its loss '
+                        'no longer falls beyond its noise, and goes on, up to 2x more, '
+                        'while its last step still moves it')
     p.add_argument('--lr', type=positive_float, default=0.05,
                    help='Adam learning rate (default 0.05)')
     p.add_argument('--spp', type=positive_int,
