@@ -163,10 +163,10 @@ def layer_scene(case):
 
 
 def hybrid(mi, case, workdir):
-    """The level-of-detail hybrid over curved skin: (scene, kept roots)."""
+    """The hybrid over curved skin: (scene, kept roots)."""
     import fakefur_mi
-    from fakefur_mi import lod
-    hybrid_dict, kept = lod.hybrid_scene(curved_scene(case), case['key'], workdir,
+    from fakefur_mi import hybrid as H
+    hybrid_dict, kept = H.hybrid_scene(curved_scene(case), case['key'], workdir,
                                          tangent=case['tangent'])
     return fakefur_mi.load_dict(hybrid_dict), kept
 
@@ -175,10 +175,10 @@ def silhouette_band(mi, case, layer):
     """Pixels from a layer height outside the skin's outline (the shell's outline,
     dilated by one pixel) to a layer height inside it (the skin eroded by that many
     pixels, at least 2)."""
-    from fakefur_mi import lod
+    from fakefur_mi import hybrid as H
     shell = next(s for s in layer.shapes() if s.id().endswith('_shell'))
     skin = next(s for s in layer.shapes() if s.id() == case['key'])
-    cam = lod.Camera.from_dict(case['scene']['sensor'])
+    cam = H.Camera.from_dict(case['scene']['sensor'])
     centre = 0.5 * (np.array(skin.bbox().min) + np.array(skin.bbox().max))
     dist = float(np.dot(centre - np.array(cam.origin), np.array(cam.forward)))
     c = case['coat']

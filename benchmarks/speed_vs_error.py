@@ -15,7 +15,7 @@ the reference away from the silhouette and 1.5 over the object.
 
 Fake fur over curved skin (the coat's ``curved`` option, fakefur_mi.curvature), with
 the fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
-level-of-detail hybrid (fakefur_mi.lod: strands where hairs are resolved or in
+hybrid (fakefur_mi.hybrid: strands where hairs are resolved or in
 silhouette, fake fur for the rest of the density), both also over curved skin, are
 measured the same way:
 converged error over the object, away from the silhouette and in the silhouette
@@ -251,14 +251,14 @@ def sweep_point(mi, case, spp_fake, spp_real, workdir):
 def seam(mi, case, img, ref, mask):
     """The hybrid's transition band (pixels whose first hit on the skin has
     0.05 < w < 0.95) and its two sides: mean CIEDE2000 against the strands in each."""
-    from fakefur_mi import lod, metrics
+    from fakefur_mi import hybrid as H, metrics
     si, h_, w_ = primary_hits(mi, case['scene']['sensor'],
                               dict(case['scene'][case['key']], bsdf={'type': 'diffuse'}))
     c = case['coat']
-    cam = lod.Camera.from_dict(case['scene']['sensor'])
-    w = np.array(lod.strand_weight(cam, si.p, si.sh_frame.n, case['density'],
+    cam = H.Camera.from_dict(case['scene']['sensor'])
+    w = np.array(H.strand_weight(cam, si.p, si.sh_frame.n, case['density'],
                                    0.5 * (c['rb'] + c['rt']),
-                                   margin=lod.MARGIN_LENGTHS * c['length']))
+                                   margin=H.MARGIN_LENGTHS * c['length']))
     w = np.broadcast_to(w, (h_ * w_,)).reshape(h_, w_)
     valid = np.array(si.is_valid()).reshape(h_, w_) & mask
     out = {}
@@ -314,7 +314,7 @@ def plot_sweeps(points, path):
         ax.semilogx(x, [p[2]['layer_ciede2000'] for p in pts], '^-',
                     label='curved + layer, whole sphere')
         ax.semilogx(x, [p[2]['hybrid_ciede2000'] for p in pts], 'D-',
-                    label='hybrid (lod), whole sphere')
+                    label='hybrid, whole sphere')
         ax.axhline(1.0, color='gray', ls='--', lw=1, label='1 CIEDE2000')
         ax.set_xlabel(xlabel)
         ax.set_ylabel('mean CIEDE2000, converged, vs strands')
@@ -354,7 +354,7 @@ def report_sweeps(sweeps, machine, path):
              '"interior": the sphere eroded by 3 pixels, away from the silhouette. '
              '"fake fur": Goldman\'s flat skin; "curved": over curved skin (the coat\'s '
              '`curved`); "layer": curved, with the fur layer past the skin (`shell`); '
-             '"hybrid": curved, `fakefur_mi.lod` (strands where hairs are resolved or in '
+             '"hybrid": curved, `fakefur_mi.hybrid` (strands where hairs are resolved or in '
              'silhouette, fake fur for the rest of the density); its strands as a share of '
              'the full coat\'s (strand memory is proportional).', '',
              '| sweep | value | D A_h | hairs/pixel | strands | CIEDE2000 fake fur | '

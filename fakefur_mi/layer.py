@@ -301,14 +301,14 @@ def warn_about_speckle(mi, scene):
 
 def with_layer(scene, source=None):
     """``scene`` with a fur layer over each shape whose fakefur coat has ``shell``
-    and the strands of each coat that has ``hybrid`` (fakefur_mi.lod.hybrid_strands;
+    and the strands of each coat that has ``hybrid`` (fakefur_mi.hybrid.hybrid_strands;
     in a scalar variant split on ``source()``, the scene loaded again in its JIT
     twin), the same objects in a new scene; ``scene`` itself where no coat asks for
     either. Coats with ``curved`` get their skin's curvature first
     (fakefur_mi.curvature); coats whose local tangent would speckle are warned about
     (warn_about_speckle)."""
     import mitsuba as mi
-    from .lod import hybrid_strands
+    from .hybrid import hybrid_strands
     warn_about_speckle(mi, scene)
     with_curvature(scene)
     pairs = coated(scene)

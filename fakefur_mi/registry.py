@@ -10,11 +10,11 @@ from .bsdfs.fakefur import make_fakefur_class
 from .bsdfs.shell import make_shell_class
 from .bsdfs.strand import make_strand_class
 from .crowd import make_herd_texture_class
-from .lod import make_lod_texture_class
+from .hybrid import make_hybrid_texture_class
 
 PLUGINS = {'fakefur': make_fakefur_class, 'fakefur_strand': make_strand_class,
            'fakefur_shell': make_shell_class}
-TEXTURES = {'fakefur_lod': make_lod_texture_class, 'fakefur_herd': make_herd_texture_class}
+TEXTURES = {'fakefur_hybrid': make_hybrid_texture_class, 'fakefur_herd': make_herd_texture_class}
 
 _callback_installed = False
 _classes = {}

@@ -8,7 +8,7 @@ direction in the mesh's local shading frame) for ``length``. ``write`` stores
 them as a Mitsuba ``linearcurve`` file and their directions as a ``.npy`` file
 for the ``fakefur_strand`` BSDF; ``strand_scene`` turns a fakefur dict scene
 into the same scene with strands over a Lambertian skin. ``hybrid_scene``
-(fakefur_mi.lod) is the level-of-detail mode: for the scene's camera, strands only
+(fakefur_mi.hybrid) is the hybrid: for the scene's camera, strands only
 where hairs are resolved or in silhouette, fake fur for the rest of the density.
 """
 

@@ -63,8 +63,8 @@ def python_case(mi, name, workdir):
         return fakefur_mi.load_dict(sphere(mi, shell=True, curved=True,
                                            multiple_scattering=True))
     if name == 'sphere_hybrid':
-        from fakefur_mi import lod
-        d, _ = lod.hybrid_scene(sphere(mi), 'ball', workdir, tangent=(1, 1, 3))
+        from fakefur_mi import hybrid as H
+        d, _ = H.hybrid_scene(sphere(mi), 'ball', workdir, tangent=(1, 1, 3))
         return mi.load_dict(d)
     from fakefur_mi import strands
     mesh = mi.load_dict({'type': 'sphere'})

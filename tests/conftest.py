@@ -92,7 +92,7 @@ SLOW = {
     'test_variants.py': ['test_every_option_renders_in_every_variant'],
     'test_curvature.py': ['test_gradient_over_curved_skin_matches_finite_differences'],
     'test_scenes.py': ['test_figures_read_as_the_strands_of_their_coat_do'],
-    'test_lod.py': ['test_the_hybrid_renders_in_a_scalar_variant'],
+    'test_hybrid_strands.py': ['test_the_hybrid_renders_in_a_scalar_variant'],
     'test_fit.py': ['test_recovers_known_parameters', 'test_fits_a_bitmap_hair_colour',
                     'test_fit_command', 'test_recovers_on_a_scene_it_was_not_tuned_on',
                     'test_recovers_kd_with_the_colour_known',

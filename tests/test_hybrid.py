@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import fakefur_mi
-from fakefur_mi import lod
+from fakefur_mi import hybrid as H
 from fakefur_mi.params import FakeFurError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -39,11 +39,11 @@ def sphere(bsdf, distance=2.2, res=48, depth=2):
 
 
 def test_the_option_is_the_split_of_hybrid_scene(variant_llvm_ad_rgb, tmp_path):
-    """One boolean gives what lod.hybrid_scene builds by hand from the dict (the same
+    """One boolean gives what H.hybrid_scene builds by hand from the dict (the same
     roots kept, the same render): the loaders grow the strands with the coat's own hair
     direction, and the coat keeps the rest of the density."""
     d = sphere(coat(curved=True))
-    by_hand, kept = lod.hybrid_scene(dict(d, ball=dict(d['ball'], bsdf=coat(
+    by_hand, kept = H.hybrid_scene(dict(d, ball=dict(d['ball'], bsdf=coat(
         curved=True, hybrid=False))), 'ball', tmp_path, tangent=(1, 1, 3))
     assert len(kept) > 1000
     scene = fakefur_mi.load_dict(d)
@@ -176,8 +176,8 @@ def test_the_view_grows_the_strands_for_its_camera(variant_llvm_ad_rgb, tmp_path
 def all_strands(monkeypatch):
     """The hybrid split with every seen root a strand (w = 1 wherever the camera sees
     the coat): the hybrid's strands alone over the skin."""
-    options = lod.split_options
-    monkeypatch.setattr(lod, 'split_options', lambda length: dict(
+    options = H.split_options
+    monkeypatch.setattr(H, 'split_options', lambda length: dict(
         options(length), hairs_per_pixel=1e12))
 
 

@@ -52,10 +52,10 @@ def scene(mi, option, distance=4.0):
 
 def loaded(mi, option, workdir):
     import fakefur_mi
-    from fakefur_mi import lod, strands
+    from fakefur_mi import hybrid as H, strands
     d = scene(mi, option)
     if option == 'strands':
-        with mi.scoped_set_variant(lod.jit_variant(mi)):  # growing takes arrays
+        with mi.scoped_set_variant(H.jit_variant(mi)):  # growing takes arrays
             grown = strands.grow(mi.load_dict({'type': 'sphere'}), 2000.0, 0.08, 1e-3,
                                  5e-4, seed=0, tangent=(1, 1, 3))
         curve, tangents = os.path.join(workdir, 'c.txt'), os.path.join(workdir, 't.npy')

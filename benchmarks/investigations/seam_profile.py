@@ -3,7 +3,7 @@
 speed_vs_error.py's seam step compares errors on either side of the hybrid's
 transition band; a band that is too bright on one side and too dark on the other can
 pass it. This script renders the sphere of speed_vs_error.py (distance 4.5, single
-scattering) as strands (the reference), as the hybrid (fakefur_mi.lod, over curved
+scattering) as strands (the reference), as the hybrid (fakefur_mi.hybrid, over curved
 skin) and as curved fake fur alone, all at 512 spp, and prints each one's mean
 luminance over bins of |N.V| at the pixel's skin point as a ratio to the strands'.
 Across the skin's outline, the same ratio by the pixel's signed distance from it

@@ -83,17 +83,17 @@ def colour(img, mask):
 
 def all_strands():
     """The loaders' split with every seen root a strand (as tests/test_hybrid.py)."""
-    from fakefur_mi import lod
-    options = lod.split_options
-    lod.split_options = lambda length: dict(options(length), hairs_per_pixel=1e12)
-    return lambda: setattr(lod, 'split_options', options)
+    from fakefur_mi import hybrid as H
+    options = H.split_options
+    H.split_options = lambda length: dict(options(length), hairs_per_pixel=1e12)
+    return lambda: setattr(H, 'split_options', options)
 
 
 def run(mi, name, scene, key, spp, full=True):
     """The rows of one coat; ``full`` false: the curved skin alone (the hybrid's own
     fake fur), no flat skin and no hybrid before."""
     import fakefur_mi
-    from fakefur_mi import lod
+    from fakefur_mi import hybrid as H
     rows = []
     mask = B.object_mask(mi, scene, key, dilate=-2)
     for label, multiple, depth in (('single', False, 2), ('multiple', True, DEPTH)):
@@ -115,14 +115,14 @@ def run(mi, name, scene, key, spp, full=True):
                          int(mask.sum()), cs, cf, lf / ls))
         if multiple and full:
             # the hybrid as it was: Goldman's hair on its strands under multi-bounce
-            goldman = lod.strand_normalization
-            lod.strand_normalization = lambda ms: 'goldman'
+            goldman = H.strand_normalization
+            H.strand_normalization = lambda ms: 'goldman'
             restore = all_strands()
             try:
                 old = fakefur_mi.load_dict(with_coat(scene, key, depth, hybrid=True, **ms))
             finally:
                 restore()
-                lod.strand_normalization = goldman
+                H.strand_normalization = goldman
             img, _ = B.timed_render(mi, old, spp, 3)
             co, lo = colour(img, mask)
             rows.append((name, label, 'Goldman-hair strands (the hybrid before) vs fake '

@@ -93,7 +93,7 @@ Fake fur (:monosp:`fakefur`)
      (as for ``shell``) grow explicit strands (``fakefur_strand``, ``fibre`` hair with
      ``multiple_scattering``, else ``goldman``) where the camera resolves single hairs
      or sees the coat in silhouette, and leave this coat the rest of the density
-     (docs/MODEL.md, "Level of detail"). Needs ``length`` and the radii, and constant
+     (docs/MODEL.md, "The hybrid"). Needs ``length`` and the radii, and constant
      density, length, radii and hair parameters; not with ``shell``; ``curved``
      defaults to true with it. Mitsuba's own loaders: no strands, and a warning.
      (Default: false)
@@ -191,7 +191,7 @@ from ..llvm import check_llvm
 from ..model import coat
 from ..model.core import (TINY, FurParams, comb_tangent, hair_area, reference_tangent,
                           spread_variance)
-from ..model.split import Share
+from ..model.split import HybridShare
 from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       DEFAULT_HAIR_SHADOW, DEFAULT_MULTIPLE_SCATTERING, DEFAULT_TANGENT,
                       DEFAULT_TANGENT_SPACE, FLOAT_PARAMS, GEOMETRY_PARAMS,
@@ -386,7 +386,7 @@ class FakeFurBSDF:
         # call mark_layer_grown; a later change of its height is warned about once
         self.m_shell = bool(props.get('shell', False))
         self.m_layer_grown = self.m_layer_warned = False
-        # the hybrid's strands: grown by the loaders (fakefur_mi.lod), which give the
+        # the hybrid's strands: grown by the loaders (fakefur_mi.hybrid), which give the
         # coat its share of the density through split_density
         self.m_hybrid = bool(props.get('hybrid', False))
         self.m_split = self.m_split_warned = False
@@ -514,7 +514,7 @@ class FakeFurBSDF:
 
     def split_density(self, share):
         """Said by the loaders once the hybrid's strands are grown: the coat's density
-        becomes ``share`` (a ``fakefur_lod`` texture, the fake fur's part of it)."""
+        becomes ``share`` (a ``fakefur_hybrid`` texture, the fake fur's part of it)."""
         self.m_textures['density'] = share
         self.m_split = True
 
@@ -669,8 +669,8 @@ class FakeFurBSDF:
         if 'spread' in tx:
             p.spread = spread_variance(tx['spread'].eval_1(si, active))
         self._skin_shape(p, si, active)
-        if hasattr(tx['density'], 'along_path'):  # fakefur_lod: the hybrid's share
-            p.lod = Share(lambda v: tx['density'].along_path(si, p, v, active),
+        if hasattr(tx['density'], 'along_path'):  # fakefur_hybrid: the hybrid's share
+            p.hybrid = HybridShare(lambda v: tx['density'].along_path(si, p, v, active),
                           tx['density'].full_density)
         return p
 

@@ -86,7 +86,7 @@ import numpy as np
 from . import variant_class
 from .fakefur import is_coat
 from ..curvature import NO_FACE, face_neighbours, mesh_arrays
-from ..model import coat, curved, fibre, layer, multiple
+from ..model import coat as coat_model, curved, fibre, layer, multiple
 from ..model.core import INV_PI, HairGeometry, opacity
 from ..params import FakeFurError
 
@@ -375,7 +375,7 @@ class FakeFurShellBSDF:
         # the hair the ray meets, over where it meets it on the chord: its direction
         # there, and the layer's own shadow on it along L
         for w, hair in p.layer_hairs:
-            d, g = coat.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
+            d, g = coat_model.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
             shade = w * layer.layer_shadow(l, hair, kappa_l, p.hair_count)
             diffuse, glossy = diffuse + d * shade, glossy + g * shade
         if self.m_fibre:

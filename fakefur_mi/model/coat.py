@@ -73,14 +73,14 @@ def skin_light(p, x_e, x_l, geo):
 
 def split_shadow(e, l, p, geo):
     """(p along E, p along L, the reference hair's shadow) of a coat split with
-    strands (p.lod, a :class:`fakefur_mi.model.split.Share`): the fake fur takes its own share of the density
-    along each path; the strands' shadow reaches the skin point through the
+    strands (p.hybrid, a :class:`fakefur_mi.model.split.HybridShare`): the fake fur
+    takes its own share of the density along each path; the strands' shadow reaches the skin point through the
     integrator's shadow ray, exp(-x_s(L)) in expectation (x_s = x(L) - x_fake(L)),
     while the hair is in the layer and sees the full coat's shadow (:func:`coat_shadow`):
     so the hair's shadow is that over exp(-x_s(L)) (at least STRAND_SHADOW_MIN)."""
-    p_e = with_density(p, p.lod.fake(e))
-    p_l = with_density(p, p.lod.fake(l))
-    p_full = with_density(p, p.lod.density)
+    p_e = with_density(p, p.hybrid.fake(e))
+    p_l = with_density(p, p.hybrid.fake(l))
+    p_full = with_density(p, p.hybrid.density)
     x_full = fur_coverage(l, p_full)
     x_fake = fur_coverage(l, p_l)
     strands = dr.maximum(dr.exp(-dr.maximum(x_full - x_fake, 0.0)), STRAND_SHADOW_MIN)
@@ -121,12 +121,12 @@ def eval_lobes(e, l, p):
     """
     t = p.tangent
     geo = HairGeometry(t, l, e, p.spread)
-    if p.lod is None:
+    if p.hybrid is None:
         p_e = p
         x_e = fur_coverage(e, p)
         x_l = fur_coverage(l, p)
         shadow = coat_shadow(p, x_e, x_l, geo)
-    else:  # split with strands (fakefur_mi.lod)
+    else:  # split with strands (fakefur_mi.hybrid)
         p_e, p_l, shadow = split_shadow(e, l, p, geo)
         x_e = fur_coverage(e, p_e)
         x_l = fur_coverage(l, p_l)

@@ -577,8 +577,8 @@ class FurParams:
     # the shading frame, and the hair field's divergence delta
     curvature: Optional[tuple] = None
     divergence: Optional[Float] = None
-    # the coat split with strands (fakefur_mi.model.split.Share)
-    lod: Optional[Any] = None
+    # the coat split with strands (fakefur_mi.model.split.HybridShare)
+    hybrid: Optional[Any] = None
     # where a chord through the layer meets its hair: [(probability, LayerEnd)]
     # (fakefur_mi.model.layer.layer_chord), on the fur layer's outline only
     layer_hairs: Optional[list] = None

@@ -80,7 +80,7 @@ def curved_path(v, p):
     Returns (kappa, nodes): the skin's normal curvature along V (>= 0) and the
     quadrature's nodes as (s, dx) pairs, s the distance along the path and dx its share
     of x(V) (:func:`curved_coverage` sums them; the hybrid weighs the roots under the
-    path with them, fakefur_mi.lod)."""
+    path with them, fakefur_mi.hybrid)."""
     k = p.curvature
     t = p.tangent
     c = dr.maximum(v.z, TINY)

@@ -1,12 +1,12 @@
-"""The coat split with strands (fakefur_mi.lod): the fake fur's share of the density."""
+"""The coat split with strands (fakefur_mi.hybrid): the fake fur's share of the density."""
 
 import dataclasses
 from typing import Any, Callable
 
 
 @dataclasses.dataclass(eq=False, slots=True)
-class Share:
-    """The fake fur's share of a coat split with strands (fakefur_mi.lod): ``fake(v)``
+class HybridShare:
+    """The fake fur's share of a coat split with strands (fakefur_mi.hybrid): ``fake(v)``
     its density along the path from the skin along v, ``density`` the full coat's."""
     fake: Callable[[Any], Any]
     density: Any

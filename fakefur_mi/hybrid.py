@@ -9,7 +9,7 @@ with a smooth ramp between (a factor 4 in hairs per pixel and in width, a factor
 in |N.V|); only where the camera sees (in its frustum, facing it or at the
 outline). :func:`hybrid_scene` grows strands with that weight w (each root of a
 full-density coat kept with probability w, so the strands have density w D) and
-gives the skin's fakefur coat the density (1 - w) D through the ``fakefur_lod``
+gives the skin's fakefur coat the density (1 - w) D through the ``fakefur_hybrid``
 texture: the two opacities combine to the full coat's, exp(-w x) exp(-(1 - w) x) =
 exp(-x), and there is no seam to hide.
 
@@ -59,7 +59,7 @@ class Camera:
     def from_dict(cls, sensor):
         """From a perspective sensor's dict (:meth:`from_sensor` of it loaded)."""
         if sensor.get('type') != 'perspective':
-            raise ValueError('lod: the camera must be a perspective sensor')
+            raise ValueError('hybrid: the camera must be a perspective sensor')
         return cls.from_sensor(mi.load_dict(sensor))
 
     @classmethod
@@ -133,7 +133,7 @@ def strand_weight(cam, p, n, density, radius, hairs_per_pixel=1.0, hair_pixels=1
 
 
 class FakeFurLODTexture:
-    """The methods of the ``fakefur_lod`` texture: (1 - w) D, the fake fur's share of
+    """The methods of the ``fakefur_hybrid`` texture: (1 - w) D, the fake fur's share of
     the density; a fakefur coat takes it along its incoming path (along_path)."""
 
     def __init__(self, props):
@@ -209,15 +209,15 @@ class FakeFurLODTexture:
                 f'hair_pixels = {self.m_px}, silhouette = {self.m_sil}]')
 
 
-def make_lod_texture_class(mi):
-    """The ``fakefur_lod`` texture class for the active Mitsuba variant."""
+def make_hybrid_texture_class(mi):
+    """The ``fakefur_hybrid`` texture class for the active Mitsuba variant."""
     return variant_class(mi.Texture, FakeFurLODTexture, 'FakeFurLOD')
 
 
-def lod_texture(cam, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,
+def hybrid_texture(cam, density, radius, hairs_per_pixel=1.0, hair_pixels=1.0,
                 silhouette=0.2, margin=0.0):
-    """The dict of a ``fakefur_lod`` texture for ``cam``."""
-    return {'type': 'fakefur_lod', 'density': float(density), 'radius': float(radius),
+    """The dict of a ``fakefur_hybrid`` texture for ``cam``."""
+    return {'type': 'fakefur_hybrid', 'density': float(density), 'radius': float(radius),
             'hairs_per_pixel': float(hairs_per_pixel), 'hair_pixels': float(hair_pixels),
             'silhouette': float(silhouette), 'margin': float(margin),
             'origin': list(cam.origin),
@@ -236,7 +236,7 @@ def jit_variant(mi):
     for backend, prefix in ((dr.JitBackend.LLVM, 'llvm_ad_'), (dr.JitBackend.CUDA, 'cuda_ad_')):
         if prefix + colour in mi.variants() and dr.has_backend(backend):
             return prefix + colour
-    raise ValueError(f'lod: growing the hybrid\'s strands needs a JIT variant beside '
+    raise ValueError(f'hybrid: growing the hybrid\'s strands needs a JIT variant beside '
                      f'{variant} (llvm_ad_{colour} or cuda_ad_{colour}), and this Mitsuba '
                      'has none that runs here')
 
@@ -288,7 +288,7 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
     if fur.get('shell'):
         # the layer's BSDF follows a ray to the skin through a scene of the skin alone:
         # strands inside the layer would be passed over
-        raise ValueError('lod: the hybrid does not combine with the fur layer ("shell"): '
+        raise ValueError('hybrid: the hybrid does not combine with the fur layer ("shell"): '
                          'its silhouette strands stand in for the layer')
     if normalization is None:
         normalization = strand_normalization(fur.get('multiple_scattering',
@@ -309,9 +309,9 @@ def hybrid_scene(fur_scene, shape_key, workdir, seed=0, hairs_per_pixel=1.0,
                       **({} if tangent is None else {'tangent': tangent}))
         kept = kept_roots(cam, full, density, radius, seed, **kw)
     os.makedirs(workdir, exist_ok=True)
-    curve = os.path.join(workdir, f'{shape_key}_lod_strands.txt')
-    tangents = os.path.join(workdir, f'{shape_key}_lod_tangents.npy')
-    fur['density'] = lod_texture(cam, density, radius, **kw)
+    curve = os.path.join(workdir, f'{shape_key}_hybrid_strands.txt')
+    tangents = os.path.join(workdir, f'{shape_key}_hybrid_tangents.npy')
+    fur['density'] = hybrid_texture(cam, density, radius, **kw)
     shape['bsdf'] = fur
     scene[shape_key] = shape
     if len(kept):
@@ -337,7 +337,7 @@ def _constant(coat, shape, name):
 
 
 def _plan(scene, seed):
-    """[(index in scene.shapes(), kept Strands, fakefur_lod dict)] for the coats with
+    """[(index in scene.shapes(), kept Strands, fakefur_hybrid dict)] for the coats with
     ``hybrid``, split for the scene's first sensor (a JIT variant)."""
     from . import strands as S
     plans = []
@@ -363,7 +363,7 @@ def _plan(scene, seed):
         full = S.grow(shape, density, length, rb, rt, seed=seed,
                       direction=coat.hair_direction, spread=spread)
         plans.append((i, kept_roots(cam, full, density, radius, seed, **kw),
-                      lod_texture(cam, density, radius, **kw)))
+                      hybrid_texture(cam, density, radius, **kw)))
     return plans
 
 

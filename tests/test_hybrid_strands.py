@@ -1,4 +1,4 @@
-"""Strands only where a scene needs them (fakefur_mi.lod): the coat split between
+"""Strands only where a scene needs them (fakefur_mi.hybrid): the coat split between
 strands and fake fur for one camera."""
 
 import math
@@ -8,7 +8,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from fakefur_mi import lod
+from fakefur_mi import hybrid as H
 
 DENSITY, LENGTH, RB, RT = 41700.0, 0.08, 1e-4, 5e-5
 
@@ -27,7 +27,7 @@ def scene(distance, res=64):
 
 
 def weight_numpy(cam, p, n, density, radius, hpp=1.0, px=1.0, sil=0.2, margin=0.0):
-    """An independent numpy statement of the weight (lod's docstring)."""
+    """An independent numpy statement of the weight (fakefur_mi.hybrid's docstring)."""
     o = np.array(cam.origin)
     rel = p - o
     z = rel @ np.array(cam.forward)
@@ -55,10 +55,10 @@ def sphere_points(n, rng):
 
 @pytest.mark.parametrize('distance', [1.12, 1.6, 2.5, 4.5])
 def test_weight_matches_its_statement(variant_llvm_ad_rgb, distance):
-    cam = lod.Camera.from_dict(scene(distance)['sensor'])
+    cam = H.Camera.from_dict(scene(distance)['sensor'])
     rng = np.random.default_rng(0)
     p = sphere_points(20000, rng)
-    w = np.array(lod.strand_weight(cam, mi.Point3f(p.T.astype(np.float32)),
+    w = np.array(H.strand_weight(cam, mi.Point3f(p.T.astype(np.float32)),
                                    mi.Vector3f(p.T.astype(np.float32)), DENSITY, 7.5e-5,
                                    margin=0.16))
     expect = weight_numpy(cam, p, p, DENSITY, 7.5e-5, margin=0.16)
@@ -70,28 +70,28 @@ def test_weight_is_what_the_criteria_say(variant_llvm_ad_rgb):
     """Close up (0.01 hairs per pixel) all that is seen is strands; far away (9 hairs
     per pixel) only the outline is; nothing behind the camera or out of frame."""
     for distance, centre in ((1.12, 1.0), (4.5, 0.0)):
-        cam = lod.Camera.from_dict(scene(distance, res=128)['sensor'])
+        cam = H.Camera.from_dict(scene(distance, res=128)['sensor'])
         p = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-        w = np.array(lod.strand_weight(cam, mi.Point3f(p.T.astype(np.float32)),
+        w = np.array(H.strand_weight(cam, mi.Point3f(p.T.astype(np.float32)),
                                        mi.Vector3f(p.T.astype(np.float32)), DENSITY, 7.5e-5))
         assert w[0] == pytest.approx(centre)
         assert w[2] == 0.0  # facing away, out of the outline band
-    cam = lod.Camera.from_dict(scene(4.5, res=128)['sensor'])
+    cam = H.Camera.from_dict(scene(4.5, res=128)['sensor'])
     limb = [math.sqrt(1 - 1 / 4.5 ** 2), -1 / 4.5, 0.0]  # N.V = 0 seen from the camera
-    w = np.array(lod.strand_weight(cam, mi.Point3f(*limb), mi.Vector3f(*limb), DENSITY, 7.5e-5))
+    w = np.array(H.strand_weight(cam, mi.Point3f(*limb), mi.Vector3f(*limb), DENSITY, 7.5e-5))
     assert w[0] == 1.0  # the coat in silhouette
 
 
 def test_density_is_split_between_strands_and_fake_fur(variant_llvm_ad_rgb, tmp_path):
     """Strands keep each root with probability w (density w D: their count matches
     D times the integral of w over the skin), and the skin's coat gets (1 - w) D
-    from the fakefur_lod texture at every point."""
+    from the fakefur_hybrid texture at every point."""
     d = scene(2.5, res=128)
-    hybrid, kept = lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
-    cam = lod.Camera.from_dict(d['sensor'])
+    hybrid, kept = H.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
+    cam = H.Camera.from_dict(d['sensor'])
     rng = np.random.default_rng(1)
     p = sphere_points(400000, rng)
-    margin = lod.MARGIN_LENGTHS * LENGTH
+    margin = H.MARGIN_LENGTHS * LENGTH
     w = weight_numpy(cam, p, p, DENSITY, 7.5e-5, margin=margin)
     expect = DENSITY * 4 * math.pi * w.mean()
     sd = math.sqrt(expect) + DENSITY * 4 * math.pi * w.std() / math.sqrt(len(p))
@@ -117,21 +117,21 @@ def test_density_is_split_between_strands_and_fake_fur(variant_llvm_ad_rgb, tmp_
 
 def test_a_close_up_keeps_a_small_share_of_the_strands(variant_llvm_ad_rgb, tmp_path):
     d = scene(1.12, res=128)
-    _, kept = lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
+    _, kept = H.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
     full = DENSITY * 4 * math.pi
     assert 0.001 * full < len(kept) < 0.05 * full
-    assert (tmp_path / 'ball_lod_strands.txt').exists()
+    assert (tmp_path / 'ball_hybrid_strands.txt').exists()
 
 
 def test_camera_needs_perspective(variant_llvm_ad_rgb):
     with pytest.raises(ValueError, match='perspective sensor'):
-        lod.Camera.from_dict({'type': 'orthographic'})
+        H.Camera.from_dict({'type': 'orthographic'})
 
 
 def test_camera_reads_any_fov_axis(variant_llvm_ad_rgb):
     """A 30 degree fov along y on a 64x32 film is tan(15 deg) * 2 along x."""
     film = {'type': 'hdrfilm', 'width': 64, 'height': 32}
-    cam = lod.Camera.from_dict({'type': 'perspective', 'fov': 30, 'fov_axis': 'y',
+    cam = H.Camera.from_dict({'type': 'perspective', 'fov': 30, 'fov_axis': 'y',
                                 'film': film})
     t = math.tan(math.radians(15))
     assert cam.tan_half_y == pytest.approx(t, rel=1e-5)
@@ -144,7 +144,7 @@ def test_the_hybrid_refuses_the_fur_layer(variant_llvm_ad_rgb, tmp_path):
     d = scene(2.5)
     d['ball']['bsdf']['shell'] = True
     with pytest.raises(ValueError, match='does not combine with the fur layer'):
-        lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
+        H.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
 
 
 # -- the split along a path: what a ray crosses, and the strands' shadow -----------
@@ -161,7 +161,7 @@ def test_a_path_at_the_outline_meets_the_full_coat(variant_llvm_ad_rgb, tmp_path
     from fakefur_mi import strands as S
     d = scene(4.5, res=128)
     d['ball']['bsdf']['curved'] = True
-    hybrid, kept = lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
+    hybrid, kept = H.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
     full = S.grow(mi.load_dict({'type': 'sphere'}), DENSITY, LENGTH, RB, RT, seed=0,
                   tangent=(1, 1, 3))
     S.write(full, str(tmp_path / 'full.txt'), str(tmp_path / 'full.npy'))
@@ -182,11 +182,11 @@ def test_a_path_at_the_outline_meets_the_full_coat(variant_llvm_ad_rgb, tmp_path
         return np.isfinite(t) & (t < np.where(np.isfinite(t_skin), t_skin, np.inf) * (1 - 1e-6))
 
     ref = strands_first(str(tmp_path / 'full.txt'), str(tmp_path / 'full.npy'))
-    part = strands_first(str(tmp_path / 'ball_lod_strands.txt'),
-                         str(tmp_path / 'ball_lod_tangents.npy'))
+    part = strands_first(str(tmp_path / 'ball_hybrid_strands.txt'),
+                         str(tmp_path / 'ball_hybrid_tangents.npy'))
     valid = skin.is_valid()
     p = ball.bsdf().fur_params(skin, valid)
-    along = np.array(coat_model.fur_opacity(skin.wi, split.with_density(p, p.lod.fake(skin.wi))))
+    along = np.array(coat_model.fur_opacity(skin.wi, split.with_density(p, p.hybrid.fake(skin.wi))))
     point = np.array(coat_model.fur_opacity(skin.wi, p))  # p.density: (1 - w) D at the point
     e = np.array([0.0, -4.5, 0.0])[None, :] - np.array(skin.p).T  # to the camera
     nv = np.sum(np.array(skin.sh_frame.n).T * e, axis=1) / np.linalg.norm(e, axis=1)
@@ -238,13 +238,13 @@ def test_the_split_coats_hair_makes_up_for_the_strands_shadow(variant_llvm_ad_rg
     p.hair_color = mi.Color3f(0.6, 0.3, 0.2)
     p.skin_color = mi.Color3f(1.0, 0.5, 0.5)
     p.specular_color = mi.Color3f(1.0)
-    p.lod = split.Share(lambda v: DENSITY * share(v.z), DENSITY)
+    p.hybrid = split.HybridShare(lambda v: DENSITY * share(v.z), DENSITY)
     ev, lv = (mi.Vector3f(x.T.astype(np.float32)) for x in (e, l))
     diffuse, glossy = coat_model.eval_lobes(ev, lv, p)
     # the same coat with its E share as a plain density: its hair's shadow is
     # 1 - s alpha(L) of that density, and its glossy lobe differs only by the shadow
     plain = split.with_density(p, DENSITY * share(ev.z))
-    plain.lod = None
+    plain.hybrid = None
     _, glossy_plain = coat_model.eval_lobes(ev, lv, plain)
     lit = np.array(glossy_plain)[0] > 1e-9  # where the specular cone reaches
     assert lit.mean() > 0.5
@@ -277,7 +277,7 @@ def test_the_hybrid_renders_in_a_scalar_variant(variant_llvm_ad_rgb, tmp_path):
         pytest.skip('scalar_rgb is not built into this Mitsuba')
     d = scene(4.5, res=8)
     d['ball']['bsdf']['curved'] = True
-    hybrid, kept = lod.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
+    hybrid, kept = H.hybrid_scene(d, 'ball', tmp_path, tangent=(1, 1, 3))
     assert len(kept) > 0
     jit = [np.array(mi.render(fakefur_mi.load_dict(hybrid), spp=32, seed=k)).mean()
            for k in range(6)]
