@@ -60,7 +60,8 @@ BENCHMARKS = {
                    'dachshund_fake.png', 'dachshund_reference.png'), timing='traced'),
         Benchmark('multibounce.py', 'Fake fur against multi-bounce strands (fibre hair, '
                   'Mitsuba hair) and single-scattering strands: floors, equal-quality time, '
-                  'memory', '35 min (measured)', ('multibounce.md', 'multibounce.png'), timing='traced'),
+                  'memory', '35 min (measured)', ('multibounce.md', 'multibounce.png'),
+                  timing='traced'),
         Benchmark('furnace.py', 'How much light a coat of non-absorbing hair returns, with '
                   'and without multiple scattering, and the layer\'s rim',
                   'about 10 min (estimated)', ('furnace.md',)),

@@ -241,7 +241,7 @@ def cmd_figures(args):
 
 def cmd_fit(args):
     import numpy as np
-    from .fit import FitError, fit, fitted_xml, plot_fit, pyplot
+    from .fit import EXTEND_MAX, FitError, fit, fitted_xml, plot_fit, pyplot
     from .images import atomic_outputs
     from .scene import pick_ad_variant
     try:
@@ -287,6 +287,11 @@ def cmd_fit(args):
             print(f'fakefur:   {line}', file=sys.stderr)
     for w in (report.warnings() if report else []):
         print(f'fakefur: warning: {w}', file=sys.stderr)
+    if result.extended:
+        print(f'fakefur: the fit was still moving when its {len(result.losses) - result.extended}'
+              f' iterations (--iters) were spent: it went on for {result.extended} more '
+              f'(at most {EXTEND_MAX:g}x --iters more, as far as its last step went)',
+              file=sys.stderr)
     if not result.converged and not result.interrupted:
         print(f'fakefur: warning: the loss was still falling beyond its noise after '
               f'{len(result.losses)} iterations: more --iters would lower it',
@@ -486,8 +491,9 @@ def build_parser():
     p.add_argument('--params', required=True, metavar='a,b,...',
                    help='fakefur parameters to fit, e.g. hair_color,density')
     p.add_argument('--iters', type=positive_int, default=100,
-                   help='Adam iterations at most (default 100): the fit stops sooner once '
-                        'its loss no longer falls beyond its noise')
+                   help='Adam iterations (default 100): the fit stops sooner once its loss '
+                        'no longer falls beyond its noise, and goes on, up to 2x more, '
+                        'while its last step still moves it')
     p.add_argument('--lr', type=positive_float, default=0.05,
                    help='Adam learning rate (default 0.05)')
     p.add_argument('--spp', type=positive_int,
