@@ -96,14 +96,19 @@ def root_cause(exc):
     return exc
 
 
-def _element_filename(where):
-    """The ``filename`` of the XML element at ``where`` ('scene.xml (line 3, col 6)'),
-    if it names one within its first lines."""
-    m = re.fullmatch(r'(.+) \(line (\d+), col \d+\)', where)
+# Where Mitsuba's parser puts an error, in its message's first line: groups 'path (line
+# L, col C)', the path, the line
+LOCATION = re.compile(r'(?:At|Error while loading|While loading) '
+                      r'((.+?) \(line (\d+), col \d+\))')
+
+
+def _element_filename(path, line):
+    """The ``filename`` of the XML element at ``line`` of ``path``, if it names one
+    within its first lines."""
     try:
-        with open(m.group(1)) as fh:
-            lines = fh.read().splitlines()[int(m.group(2)) - 1:int(m.group(2)) + 4]
-    except (AttributeError, OSError, UnicodeDecodeError):
+        with open(path) as fh:
+            lines = fh.read().splitlines()[line - 1:line + 4]
+    except (OSError, UnicodeDecodeError):
         return None
     got = re.search(r'name="filename"\s+value="([^"]+)"', ' '.join(lines))
     return got.group(1) if got else None
@@ -118,15 +123,13 @@ def mitsuba_message(exc):
     lines = text.splitlines()
     last = lines[-1] if text else type(exc).__name__
     first = lines[0] if text else ''
-    where = re.search(r'(?:At|Error while loading|While loading) (.+?\(line \d+, col \d+\))',
-                      first)
+    where = LOCATION.search(first)
     items = [line.strip()[2:] for line in lines[1:] if line.strip().startswith('- ')]
     if items and first.rstrip().endswith(':'):
         # a message and its list ("Found 1 unreferenced property in ...:\n  - integer
-        # "max_depth": 6"): the message, then the items
-        head = re.sub(r'^\[[\w.]+:\d+\] ', '', first).rstrip(': ')
-        head = re.sub(r'^(?:At|Error while loading|While loading) .+?\(line \d+, col \d+\)'
-                      r':? ', '', head)
+        # "max_depth": 6"): the message (after its location), then the items
+        head = (first[where.end():].lstrip(': ') if where else
+                re.sub(r'^\[[\w.]+:\d+\] ', '', first)).rstrip(': ')
         last = f'{head}: ' + '; '.join(items)
     last = re.sub(r'^\w*Error: ', '', last)
     last = re.sub(r'^\[[\w.]+:\d+\] ', '', last)
@@ -136,7 +139,7 @@ def mitsuba_message(exc):
         detail = re.sub(r'^.*?plugin of type "bitmap": ', '', last)
         detail = re.sub(r'\[[\w.]+(?::\d+)?\] |Bitmap: |Fatal libpng error: ', '', detail)
         detail = re.sub(r'\[[0-9A-F]{2}\]|[^ -~]', '', detail)[:100]  # the file's bytes
-        image = _element_filename(where.group(1)) if where else None
+        image = _element_filename(where.group(2), int(where.group(3))) if where else None
         last = ((f'image "{image}"' if image else 'the bitmap texture\'s image')
                 + f' cannot be read: a truncated or corrupt file, or not an image ({detail})')
     # an empty mesh file: Mitsuba cannot map zero bytes to memory

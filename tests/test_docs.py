@@ -21,14 +21,19 @@ def generator(name):
     return module
 
 
-def links(page):
-    """(target, line) of every relative link of a Markdown page, anchors dropped."""
-    out = []
+def relative_links(page):
+    """(target, line) of every relative link of a Markdown page, anchors kept (a link
+    within the page is '#anchor')."""
     for i, line in enumerate(open(os.path.join(ROOT, page)).read().splitlines(), 1):
         for target in re.findall(r'\]\(([^)\s]+)\)', line):
-            if not target.startswith(('http:', 'https:', '#', 'mailto:')):
-                out.append((target.split('#')[0], i))
-    return out
+            if not target.startswith(('http:', 'https:', 'mailto:')):
+                yield target, i
+
+
+def links(page):
+    """(target, line) of every relative link of a Markdown page to another file,
+    anchors dropped."""
+    return [(t.split('#')[0], i) for t, i in relative_links(page) if not t.startswith('#')]
 
 
 def test_readme_is_for_users():
@@ -119,15 +124,14 @@ def missing_anchors(page):
     """(target#anchor, line) of the page's links to a heading that its file lacks."""
     out = []
     base = os.path.dirname(os.path.join(ROOT, page))
-    for i, line in enumerate(open(os.path.join(ROOT, page)).read().splitlines(), 1):
-        for target in re.findall(r'\]\(([^)\s]+)\)', line):
-            if target.startswith(('http:', 'https:', 'mailto:')) or '#' not in target:
-                continue
-            path, anchor = target.split('#', 1)
-            path = os.path.join(base, path) if path else os.path.join(ROOT, page)
-            if path.endswith('.md') and os.path.isfile(path) and \
-                    anchor not in {slug(h) for h in headings(path)}:
-                out.append((target, i))
+    for target, i in relative_links(page):
+        if '#' not in target:
+            continue
+        path, anchor = target.split('#', 1)
+        path = os.path.join(base, path) if path else os.path.join(ROOT, page)
+        if path.endswith('.md') and os.path.isfile(path) and \
+                anchor not in {slug(h) for h in headings(path)}:
+            out.append((target, i))
     return out
 
 
