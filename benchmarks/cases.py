@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from common import sphere_scene
-from fakefur_mi.layer import own_key
+from fakefur_mi.shells import own_key
 
 FIG4_HAIR = (0.637597, 0.287441, 0.177888)
 STRAND_BYTES = 2 * 4 * 4 + 3 * 4  # two control points (x, y, z, r) and a tangent

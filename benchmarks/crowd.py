@@ -4,7 +4,7 @@ For 1, 4, 16 and 101 dogs of scenes/crowd.py (960x540, 16 spp, path depth 4), ea
 configuration in a fresh process (its peak memory is its own):
 
 - **fake fur**: the crowd as it ships, one mesh placed by instances, one coat whose
-  textures give each dog its coat (fakefur_mi/crowd.py);
+  textures give each dog its coat (fakefur_mi/plugins/fakefur_herd.py);
 - **fake fur + layer**: a mesh of its own per dog, with the fur layer (`shell`, over
   curved skin);
 - **the hybrid, a coat per dog**: the coat's `hybrid` (strands where a hair covers a
@@ -146,7 +146,7 @@ def strand_scene_dict(d, coat, curve, tangents):
 def groom_scene_dict(mi, d, coat_dict, workdir):
     """The crowd with one groom: one dog's strands (grown at the origin, its mesh's own
     hair directions, thinned as the coat) in the shapegroup with the mesh."""
-    from fakefur_mi import crowd
+    from fakefur_mi.plugins import fakefur_herd as crowd
     from fakefur_mi import strands as S
     from fakefur_mi.scenes.dachshund import HYBRID_COAT, MESH
     t0 = time.perf_counter()
@@ -212,7 +212,7 @@ def child(mode, count, res, spp, density=None, radii=None):
             # as a scene without fakefur_herd would give each dog its coat: its own BSDF
             # with the dog's colours; the hybrid grows strands of one colour and one
             # density, so it needs that, and the full D (no thinning) on every dog
-            from fakefur_mi import crowd
+            from fakefur_mi.plugins import fakefur_herd as crowd
             d = module.make_scene(count=count, instanced=False, width=w, height=h)
             coat = d.pop('coat')
             if mode.startswith('hybrid'):
@@ -328,7 +328,7 @@ def hairs_per_dog():
     import mitsuba as mi
     mi.set_variant('llvm_ad_rgb')
     import drjit as dr
-    from fakefur_mi import crowd
+    from fakefur_mi.plugins import fakefur_herd as crowd
     from fakefur_mi.scenes.dachshund import HYBRID_COAT, MESH
     mesh = mi.load_dict({'type': 'ply', 'filename': MESH})
     rng = np.random.default_rng(0)

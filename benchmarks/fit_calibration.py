@@ -77,19 +77,19 @@ def scan_job(mode):
                    for v, light in enumerate(SCAN_LIGHTS)]
         views = [{'light': light} for light in SCAN_LIGHTS]
         defines = C.defines_of(C.START, size)
-        if mode == 'before':  # the fit as it stood: 150 Adam iterations, no more
-            F.PLATEAU_SIGMAS = -np.inf
         t0 = time.perf_counter()
-        r = F.fit(path, targets, list(C.PARAMS), iters=150, spp=8, defines=defines,
-                  views=views, progress=False, report=(mode == 'now'),
-                  global_search=(mode == "now"), polish=(mode == "now"))
+        now = mode == 'now'  # 'before': the fit as it stood, 150 Adam iterations, no more
+        r = F.fit(path, targets, list(C.PARAMS),
+                  F.FitOptions(iters=150, spp=8, progress=False, report=now, global_search=now,
+                               polish=now, plateau_stop=now),
+                  defines=defines, views=views)
         wall = time.perf_counter() - t0
         got = {name: np.asarray(r.values[key]).ravel().tolist() for name, key in r.keys}
         lines = r.after.lines() if r.after else []
     print(json.dumps(dict(wall=wall, fit=r.seconds, report=r.report_seconds,
                           stage=r.stage.seconds if r.stage else 0.0,
                           iterations=len(r.losses), values=got, report_lines=lines,
-                          parts={k: round(v, 1) for k, v in F.TIMINGS.items()})))
+                          parts={k: round(v, 1) for k, v in r.timings.items()})))
 
 
 def run_scan(rounds):

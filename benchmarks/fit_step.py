@@ -1,12 +1,12 @@
 """What a fit's step costs, frozen (dr.freeze) and traced.
 
-The fit's Adam step (fakefur_mi.fit._step: the decorrelated renders, their backward
+The fit's Adam step (fakefur_mi.fit.loop.adam_step: the decorrelated renders, their backward
 pass, the step) on scenes/fit_sphere.xml fitting hair_color, density and exponent, at
 32x32 and at 277x277 (the pixels of 320x240; the scene's film is square), spp 4. Each
 configuration runs in a fresh process: STEPS steps after WARMUP (the frozen function
 records in its first two calls; the kernels are compiled there too), each step's time
 between ``dr.sync_thread()`` calls; "traced" is the same problem with freezing off
-(``_Problem.traced``), as every step ran before. The configurations alternate, ROUNDS
+(``Problem.traced``), as every step ran before. The configurations alternate, ROUNDS
 rounds; the table gives the medians.
 
 Writes benchmarks/results/fit_step.md.
@@ -36,19 +36,20 @@ def child(res, frozen):
     mi.set_variant('llvm_ad_rgb')
     import drjit as dr
     import numpy as np
-    from fakefur_mi import fit as F
+    from fakefur_mi.fit.loop import adam, adam_step
+    from fakefur_mi.fit.problem import Problem
     from fakefur_mi.scene import load_scene
     defines = {'res': str(res)}
     target = np.array(mi.render(load_scene(SCENE, defines), spp=16, seed=1))[..., :3]
     scene = load_scene(SCENE, dict(defines, density='1.5', exponent='12'))
-    prob = F._Problem([scene], [target], NAMES)
+    prob = Problem([scene], [target], NAMES)
     prob.traced = not frozen
-    opt = F._adam(prob, 0.05, {lat.key: np.array(lat.init) for lat in prob.latents})
+    opt = adam(prob, 0.05, {lat.key: np.array(lat.init) for lat in prob.latents})
     times = []
     for i in range(WARMUP + STEPS):
         dr.sync_thread()
         t0 = time.perf_counter()
-        F._step(prob, opt, prob.latents, 4, 100 + i)
+        adam_step(prob, opt, prob.latents, 4, 100 + i)
         dr.sync_thread()
         times.append(time.perf_counter() - t0)
     return {'step_s': statistics.median(times[WARMUP:]), 'first_s': times[0],

@@ -75,7 +75,7 @@ def main():
     from fakefur_mi import metrics
     from fakefur_mi.images import tonemap
     from fakefur_mi.scene import set_variant
-    from fakefur_mi.fit import fit_scene
+    from fakefur_mi.fit import FitOptions, fit_scene
     import cases as B
     variant = set_variant('llvm_ad_rgb')
     os.makedirs(OUT, exist_ok=True)
@@ -125,7 +125,8 @@ def main():
         train = ('A', 'A')
         fake_dict = case['scene']
         scene = mi.load_dict(with_condition(fake_dict, *cond[train]))
-        r = fit_scene(scene, refs[train], PARAMS, iters=iters, spp=8, lr=0.05, progress=False)
+        r = fit_scene(scene, refs[train], PARAMS,
+                      FitOptions(iters=iters, spp=8, lr=0.05, progress=False))
         fitted = {n: float(np.asarray(r.values[k]).ravel()[0]) for n, k in r.keys}
         start = {n: fake_dict[case['key']]['bsdf'].get(n, d) for n, d in
                  (('kd', 0.5), ('ks', 0.5), ('exponent', 20.0), ('shadow', 0.5),

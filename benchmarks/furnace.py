@@ -47,7 +47,7 @@ def layer_rim(mi, bsdf, spp, res=128):
     """The mean furnace value past the skin's outline in quarters of the layer's height,
     and inside the outline: ([four quarters], inside)."""
     import fakefur_mi
-    from fakefur_mi.model import layer as layer_model
+    from fakefur_mi.model import layer
     d = sphere_scene(bsdf, res, spp, origin=(0, -4.5, 0), up=(0, 0, 1),
                      lights={'sky': {'type': 'constant', 'radiance': 1.0}}, max_depth=64)
     img = np.array(mi.render(fakefur_mi.load_dict(d), spp=spp, seed=3))[..., :3].mean(axis=2)
@@ -59,7 +59,7 @@ def layer_rim(mi, bsdf, spp, res=128):
     o, v = np.array(ray.o, np.float64).T, np.array(ray.d, np.float64).T
     closest = np.linalg.norm(o - (o * v).sum(1)[:, None] * v, axis=1).reshape(res, res)
     t = np.asarray(bsdf['tangent'], float)
-    top = float(layer_model.layer_top(bsdf['length'], t[2] / np.linalg.norm(t), 1.0))
+    top = float(layer.layer_top(bsdf['length'], t[2] / np.linalg.norm(t), 1.0))
     rim = [float(img[(closest > 1 + a * top) & (closest < 1 + (a + 0.25) * top)].mean())
            for a in (0.0, 0.25, 0.5, 0.75)]
     return rim, float(img[closest < 0.95].mean())

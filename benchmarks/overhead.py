@@ -8,7 +8,7 @@ here, 5 % of it), and how it runs that call depends on how many exist: with one,
 direct call that runs for every packet of lanes (a fakefur sphere alone in its process
 took 1.8x the time it took beside a second, unused BSDF; Mitsuba's principled BSDF,
 1.14x), which is why the coat keeps a ``null`` BSDF alive itself
-(fakefur_mi.bsdfs.fakefur.keep_a_second_bsdf). So each BSDF is timed both ways: alone,
+(fakefur_mi.plugins.fakefur.keep_a_second_bsdf). So each BSDF is timed both ways: alone,
 and beside an unused ``diffuse`` (as a scene with a floor has one); fakefur with its
 multiple-scattering term (the default) and without it, and beside a second BSDF with a
 spread of hair directions (``spread`` 20 degrees). In each process a

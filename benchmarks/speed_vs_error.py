@@ -14,7 +14,7 @@ smooth model can reach, the time each method needs to come within 1.2 mean CIEDE
 the reference away from the silhouette and 1.5 over the object.
 
 Fake fur over curved skin (the coat's ``curved`` option, fakefur_mi.curvature), with
-the fur layer past the skin (the coat's ``shell`` option, fakefur_mi.layer) and the
+the fur layer past the skin (the coat's ``shell`` option, fakefur_mi.shells) and the
 hybrid (fakefur_mi.hybrid: strands where hairs are resolved or in
 silhouette, fake fur for the rest of the density), both also over curved skin, are
 measured the same way:

@@ -4,13 +4,15 @@
 variant and for every variant set afterwards; it never sets a variant itself.
 """
 
-from .layer import load_dict, load_file, with_layer
+from __future__ import annotations
+
+from .load import load_dict, load_file, prepare
 from .llvm import LLVMError, llvm_problem
 from .params import FakeFurError, srgb8_to_linear
 from .registry import fakefur_class, register
 
 __version__ = '0.3.0.dev0'
 __all__ = ['register', 'fakefur_class', 'srgb8_to_linear', 'FakeFurError', 'LLVMError',
-           'llvm_problem', 'load_file', 'load_dict', 'with_layer']
+           'llvm_problem', 'load_file', 'load_dict', 'prepare']
 
 register()

@@ -15,6 +15,8 @@ Figure 4 Dachshund, shipped with the package. Bad input gets one line on stderr
 or not at all.
 """
 
+from __future__ import annotations
+
 import argparse
 import math
 import os
@@ -23,6 +25,8 @@ import signal
 import sys
 import threading
 import time
+from typing import Any, Callable, NoReturn, Optional, Sequence
+from types import FrameType
 
 from .images import ImageError
 from .scene import SceneError
@@ -34,7 +38,7 @@ class CLIError(Exception):
 
 # -- argument types: each checks one value and names it in its error -------------
 
-def positive_int(text):
+def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -44,14 +48,14 @@ def positive_int(text):
     return value
 
 
-def at_least_two(text):
+def at_least_two(text: str) -> int:
     value = positive_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f'must be >= 2, got {value}')
     return value
 
 
-def positive_float(text):
+def positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
@@ -61,7 +65,7 @@ def positive_float(text):
     return value
 
 
-def resolution(text):
+def resolution(text: str) -> tuple[int, int]:
     m = re.fullmatch(r'(\d+)[xX](\d+)', text)
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
         raise argparse.ArgumentTypeError(f'bad value "{text}": expected WIDTHxHEIGHT, '
@@ -69,21 +73,21 @@ def resolution(text):
     return int(m.group(1)), int(m.group(2))
 
 
-def define(text):
+def define(text: str) -> tuple[str, str]:
     m = re.fullmatch(r'([A-Za-z_][A-Za-z0-9_]*)=(.*)', text)
     if not m or m.group(2) == '':
         raise argparse.ArgumentTypeError(f'bad value "{text}": expected name=value')
     return m.group(1), m.group(2)
 
 
-def view_define(text):
+def view_define(text: str) -> tuple[int, tuple[str, str]]:
     m = re.fullmatch(r'(\d+):(.*)', text)
     if not m or int(m.group(1)) < 1:
         raise argparse.ArgumentTypeError(f'bad value "{text}": expected N:name=value, N >= 1')
     return int(m.group(1)), define(m.group(2))
 
 
-def vector3(text):
+def vector3(text: str) -> tuple[float, ...]:
     try:
         v = [float(c) for c in text.split(',')]
     except ValueError:
@@ -93,12 +97,12 @@ def vector3(text):
     return tuple(v)
 
 
-def output_path(*exts):
+def output_path(*exts: str) -> Callable[[str], str]:
     """An argument type for an output file that must end in one of ``exts`` and whose
     folder takes files (checked before any work)."""
     from .images import writable_folder
 
-    def check(text):
+    def check(text: str) -> str:
         if os.path.splitext(text)[1].lower() not in exts:
             raise argparse.ArgumentTypeError(f'"{text}" must end in ' + ' or '.join(exts))
         if os.path.isdir(text):
@@ -111,7 +115,7 @@ def output_path(*exts):
     return check
 
 
-def existing_file(text):
+def existing_file(text: str) -> str:
     if not os.path.isfile(text):
         raise argparse.ArgumentTypeError(f'"{text}" does not exist')
     return text
@@ -120,18 +124,18 @@ def existing_file(text):
 class Parser(argparse.ArgumentParser):
     """argparse, with its errors as the one line every fakefur error is."""
 
-    def error(self, message):
+    def error(self, message: str) -> NoReturn:
         raise CLIError(message)
 
 
 # -- commands --------------------------------------------------------------------
 
-def default_output(scene_path, ext):
+def default_output(scene_path: str, ext: str) -> str:
     stem = os.path.splitext(os.path.basename(scene_path))[0]
     return os.path.join('renders', stem + ext)
 
 
-def check_out(path):
+def check_out(path: str) -> str:
     """Refuse a default output that cannot be written, before any work (a given -o is
     checked by its argparse type)."""
     from .images import writable_folder
@@ -144,7 +148,7 @@ def check_out(path):
 _appender = None
 
 
-def log_to_stderr():
+def log_to_stderr() -> None:
     """Send Mitsuba's log (its warnings, fakefur's too) to stderr, where the command's
     own messages go, instead of Mitsuba's default stdout."""
     global _appender
@@ -153,14 +157,15 @@ def log_to_stderr():
         return
 
     class StderrAppender(mi.Appender):
-        def append(self, level, text):
+        def append(self, level: Any, text: str) -> None:
             from .scene import Progress
             if Progress.open:
                 sys.stderr.write('\n')
                 Progress.open = False
             sys.stderr.write(text + '\n')
 
-        def log_progress(self, progress, name, formatted, eta, ptr=None):
+        def log_progress(self, progress: float, name: str, formatted: str, eta: str,
+                         ptr: Any = None) -> None:
             pass  # fakefur draws its own progress bars
 
     logger = mi.logger()
@@ -169,7 +174,7 @@ def log_to_stderr():
     logger.add_appender(_appender)
 
 
-def use_variant(requested):
+def use_variant(requested: Optional[str]) -> str:
     from .scene import set_variant
     variant = set_variant(requested)
     log_to_stderr()
@@ -177,7 +182,7 @@ def use_variant(requested):
     return variant
 
 
-def cmd_render(args):
+def cmd_render(args: argparse.Namespace) -> int:
     from .images import atomic_outputs, tonemap, write_exr, write_png
     from .scene import prepared_scene, render_passes
     out = args.output or check_out(default_output(args.scene, '.exr'))
@@ -199,7 +204,7 @@ def cmd_render(args):
     return 0
 
 
-def cmd_turntable(args):
+def cmd_turntable(args: argparse.Namespace) -> int:
     import mitsuba as mi
     import numpy as np
     from PIL import Image
@@ -228,7 +233,7 @@ def cmd_turntable(args):
     return 0
 
 
-def cmd_figures(args):
+def cmd_figures(args: argparse.Namespace) -> int:
     from .figures import render_figures
     from .images import atomic_outputs, write_png
     out = args.output or check_out(os.path.join('renders', 'figures.png'))
@@ -239,9 +244,9 @@ def cmd_figures(args):
     return 0
 
 
-def cmd_fit(args):
+def cmd_fit(args: argparse.Namespace) -> int:
     import numpy as np
-    from .fit import EXTEND_MAX, FitError, fit, fitted_xml, plot_fit, pyplot
+    from .fit import EXTEND_MAX, FitError, FitOptions, fit, fitted_xml, plot_fit, pyplot
     from .images import atomic_outputs
     from .scene import pick_ad_variant
     try:
@@ -253,7 +258,7 @@ def cmd_fit(args):
         raise CLIError('--params names no parameter')
     out = args.output or check_out(default_output(args.scene, '_fitted.xml'))
     plot = os.path.splitext(out)[0] + '.png'
-    views = [{} for _ in args.target]
+    views: list[dict[str, str]] = [{} for _ in args.target]
     for index, (name, value) in args.view:
         if index > len(views):
             raise CLIError(f'--view {index}:{name}={value}: there are only {len(views)} '
@@ -262,10 +267,10 @@ def cmd_fit(args):
     variant = use_variant(pick_ad_variant(args.variant))
     defines = dict(args.define)
     try:
-        result = fit(args.scene, list(args.target), names, iters=args.iters,
-                     spp=args.spp or 8, lr=args.lr, defines=defines, seed=args.seed,
-                     views=views, stop=lambda: _interrupted, report=not args.no_report,
-                     global_search=not args.no_global)
+        options = FitOptions(iters=args.iters, spp=args.spp or 8, lr=args.lr, seed=args.seed,
+                             stop=lambda: _interrupted, report=not args.no_report,
+                             global_search=not args.no_global)
+        result = fit(args.scene, list(args.target), names, options, defines, views)
         with atomic_outputs([out, plot]) as (tmp_xml, tmp_png):
             fitted_xml(result, tmp_xml, defines)
             plot_fit(result, tmp_png)
@@ -311,7 +316,7 @@ def cmd_fit(args):
     return 0
 
 
-def cmd_comb(args):
+def cmd_comb(args: argparse.Namespace) -> int:
     import mitsuba as mi
     from .comb import CombError, comb_mesh_file
     if mi.variant() is None:
@@ -333,7 +338,7 @@ def cmd_comb(args):
     return 0
 
 
-def cmd_layer(args):
+def cmd_layer(args: argparse.Namespace) -> int:
     from .layer_export import write_layer_scene
     use_variant(args.variant)
     paths = write_layer_scene(args.scene, args.output, dict(args.define))
@@ -343,7 +348,7 @@ def cmd_layer(args):
     return 0
 
 
-def port_number(text):
+def port_number(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
@@ -353,7 +358,7 @@ def port_number(text):
     return value
 
 
-def output_folder(text):
+def output_folder(text: str) -> str:
     """An argument type for a folder that saved files go into (made if missing)."""
     from .images import writable_folder
     if os.path.exists(text) and not os.path.isdir(text):
@@ -364,7 +369,7 @@ def output_folder(text):
     return text
 
 
-def cmd_view(args):
+def cmd_view(args: argparse.Namespace) -> int:
     try:
         import aiohttp  # noqa: F401
     except ImportError:
@@ -387,7 +392,7 @@ def cmd_view(args):
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
-def _serve_view(args, main_thread):
+def _serve_view(args: argparse.Namespace, main_thread: bool) -> int:
     """cmd_view's server, with SIGINT blocked where it runs in the main thread."""
     import asyncio
     import webbrowser
@@ -404,7 +409,7 @@ def _serve_view(args, main_thread):
         raise CLIError(str(e)) from None
     server = ViewServer(view, args.output, host=args.host, port=args.port)
 
-    def ready(url):
+    def ready(url: str) -> None:
         print(f'fakefur view: {url}', flush=True)
         print('fakefur view: Ctrl-C stops it; saved images and looks go to '
               f'{os.path.abspath(args.output)}', file=sys.stderr, flush=True)
@@ -416,7 +421,7 @@ def _serve_view(args, main_thread):
             threading.Thread(target=stop_on_sigint, daemon=True,
                              name='fakefur-sigint').start()
 
-    def stop_on_sigint():
+    def stop_on_sigint() -> None:
         signal.sigwait({signal.SIGINT})
         server.stop()
 
@@ -430,14 +435,14 @@ def _serve_view(args, main_thread):
 
 # -- the parser --------------------------------------------------------------------
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     from .comb import DEFAULT_DOWN, DEFAULT_LIFT, DEFAULT_SMOOTH
     from .scene import default_scene
     ap = Parser(prog='fakefur', description=__doc__.split('\n')[0])
     sub = ap.add_subparsers(dest='command', required=True, metavar='COMMAND',
                             parser_class=Parser)
 
-    def common(p, scene=True):
+    def common(p: argparse.ArgumentParser, scene: bool = True) -> None:
         if scene:
             p.add_argument('scene', nargs='?', default=default_scene(), type=existing_file,
                            help='XML scene or Python scene script (default: Figure 4)')
@@ -576,7 +581,7 @@ _interrupted = False
 class Terminated(BaseException):
     """SIGTERM or SIGHUP: unwinds like Ctrl-C, so that no temporary file stays."""
 
-    def __init__(self, signum):
+    def __init__(self, signum: int) -> None:
         super().__init__(signum)
         self.signum = signum
 
@@ -584,14 +589,14 @@ class Terminated(BaseException):
 _terminated = None
 
 
-def _on_terminate(signum, frame):
+def _on_terminate(signum: int, frame: Optional[FrameType]) -> None:
     # raised inside a render, it may come back wrapped: the flag says why
     global _terminated
     _terminated = signum
     raise Terminated(signum)
 
 
-def _on_sigint(signum, frame):
+def _on_sigint(signum: int, frame: Optional[FrameType]) -> None:
     # Mitsuba's own handler cancels a render and re-raises the signal to this one;
     # the render may then fail with a wrapped error: the flag says why.
     global _interrupted
@@ -599,7 +604,7 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
-def error(message, status=2):
+def error(message: object, status: int = 2) -> int:
     """Print the one line every fakefur error is; return the exit status."""
     from .scene import Progress
     if Progress.open:  # a progress bar's line is unfinished
@@ -609,7 +614,7 @@ def error(message, status=2):
     return status
 
 
-def main(argv=None):
+def main(argv: Optional[Sequence[str]] = None) -> int:
     from .scene import mitsuba_message
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, _on_sigint)
@@ -634,7 +639,7 @@ def main(argv=None):
         return error(mitsuba_message(e), 1)
 
 
-def _terminated_exit(signum):
+def _terminated_exit(signum: int) -> int:
     print(f'\nfakefur: {signal.Signals(signum).name}; no output written', file=sys.stderr)
     return 128 + signum
 

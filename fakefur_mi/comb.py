@@ -27,12 +27,16 @@ The field comes from the user's intent, smoothed over the surface:
 command is a parser over the latter.
 """
 
+from __future__ import annotations
+
 import math
 import os
 import re
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
+Vec3 = Union[Sequence[float], np.ndarray]  # a 3-vector as the caller gives it
 DEFAULT_DOWN = 1.0     # weight of "down the flanks and limbs" against the comb
 DEFAULT_LIFT = 20.0    # degrees out of the skin
 DEFAULT_SMOOTH = 4.0   # diffusion length, in mean edge lengths
@@ -47,39 +51,40 @@ class CombError(ValueError):
 
 # -- the field -------------------------------------------------------------------
 
-def _unit(v, eps=1e-12):
+def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.maximum(n, eps)
 
 
-def default_comb(vertices, up=(0.0, 1.0, 0.0)):
+def default_comb(vertices: np.ndarray, up: Vec3 = (0.0, 1.0, 0.0)) -> tuple[float, ...]:
     """Along the longest horizontal side of the bounding box, towards its negative end."""
-    up = _unit(np.asarray(up, np.float64))
+    u = _unit(np.asarray(up, np.float64))
     ext = vertices.max(axis=0) - vertices.min(axis=0)
     # horizontal extent of each coordinate axis
     axes = np.eye(3)
-    horizontal = axes - np.outer(axes @ up, up)
+    horizontal = axes - np.outer(axes @ u, u)
     score = np.linalg.norm(horizontal, axis=1) * ext
     axis = int(np.argmax(score))
     return tuple(-axes[axis])
 
 
-def intent_directions(vertices, comb=None, origin=None, down=DEFAULT_DOWN,
-                      up=(0.0, 1.0, 0.0)):
+def intent_directions(vertices: np.ndarray, comb: Optional[Vec3] = None,
+                      origin: Optional[Vec3] = None, down: float = DEFAULT_DOWN,
+                      up: Vec3 = (0.0, 1.0, 0.0)) -> np.ndarray:
     """The unprojected intent direction at each vertex (N, 3)."""
-    up = _unit(np.asarray(up, np.float64))
+    u = _unit(np.asarray(up, np.float64))
     if origin is not None:
         d = _unit(vertices - np.asarray(origin, np.float64))
     else:
-        c = np.asarray(comb if comb is not None else default_comb(vertices, up), np.float64)
+        c = np.asarray(comb if comb is not None else default_comb(vertices, u), np.float64)
         if not np.all(np.isfinite(c)) or np.linalg.norm(c) < 1e-12:
             raise CombError('the comb direction must be a non-zero vector, got '
                             + ', '.join(f'{x:g}' for x in np.ravel(c)))
         d = np.broadcast_to(_unit(c), vertices.shape)
-    return d - down * up
+    return d - down * u
 
 
-def usable_faces(vertices, faces):
+def usable_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
     """(faces, dropped): the triangles the smoothing can use, and how many of them it
     cannot: those of no area (collinear or repeated corners: area at most 1e-6 of the
     squared mean edge length, float32's round-off of a collinear triangle as a file
@@ -97,7 +102,7 @@ def usable_faces(vertices, faces):
     return f[keep], int(len(f) - keep.sum())
 
 
-def weld(vertices, faces):
+def weld(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(unique positions, their index for each input vertex, faces over them)."""
     uniq, inverse = np.unique(vertices, axis=0, return_inverse=True)
     inverse = inverse.ravel()
@@ -106,7 +111,7 @@ def weld(vertices, faces):
     return uniq, inverse, f[keep]
 
 
-def split_fans(faces, n_vertices):
+def split_fans(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
     """Faces over vertices split so that each vertex has one fan of triangles.
 
     A vertex where two sheets of triangles touch only at a point (an hourglass:
@@ -128,13 +133,14 @@ def split_fans(faces, n_vertices):
     ks = key[order]
     same = np.nonzero(ks[1:] == ks[:-1])[0]  # consecutive half-edges on one edge
     h1, h2 = order[same], order[same + 1]
-    rows, cols = [], []
+    row_parts: list[np.ndarray] = []
+    col_parts: list[np.ndarray] = []
     for x, y in ((c0, c0), (c1, c1), (c0, c1), (c1, c0)):
         # join the corners of the same vertex on the two triangles of an edge
         ok = corner_vertex[x[h1]] == corner_vertex[y[h2]]
-        rows.append(x[h1][ok])
-        cols.append(y[h2][ok])
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
+        row_parts.append(x[h1][ok])
+        col_parts.append(y[h2][ok])
+    rows, cols = np.concatenate(row_parts), np.concatenate(col_parts)
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nf, 3 * nf))
     _, label = connected_components(graph, directed=False)
     # one new vertex per (component); components never span two vertices
@@ -144,8 +150,10 @@ def split_fans(faces, n_vertices):
     return new_id.reshape(nf, 3), source
 
 
-def comb_field(vertices, faces, comb=None, origin=None, down=DEFAULT_DOWN,
-               up=(0.0, 1.0, 0.0), lift=DEFAULT_LIFT, smooth=DEFAULT_SMOOTH):
+def comb_field(vertices: np.ndarray, faces: np.ndarray, comb: Optional[Vec3] = None,
+               origin: Optional[Vec3] = None, down: float = DEFAULT_DOWN,
+               up: Vec3 = (0.0, 1.0, 0.0), lift: float = DEFAULT_LIFT,
+               smooth: float = DEFAULT_SMOOTH) -> tuple[np.ndarray, np.ndarray]:
     """(hair directions (N, 3), vertex normals (N, 3)) for a triangle mesh.
 
     ``vertices`` (N, 3) float, ``faces`` (F, 3) int. Vertices at the same position
@@ -218,7 +226,7 @@ def comb_field(vertices, faces, comb=None, origin=None, down=DEFAULT_DOWN,
 
 # -- meshes in and out -----------------------------------------------------------
 
-def read_mesh(path):
+def read_mesh(path: str) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
     """(positions (N, 3), faces (F, 3), UVs (N, 2) or None) of a mesh Mitsuba reads."""
     import mitsuba as mi
     if not os.path.isfile(path):
@@ -247,7 +255,9 @@ def read_mesh(path):
     return v, f, uv
 
 
-def write_ply(path, vertices, normals, hair, faces, uv=None, comment='made by fakefur comb'):
+def write_ply(path: str, vertices: np.ndarray, normals: np.ndarray, hair: np.ndarray,
+              faces: np.ndarray, uv: Optional[np.ndarray] = None,
+              comment: str = 'made by fakefur comb') -> None:
     """A binary little-endian PLY: positions, normals, UVs (if given), hair_x/y/z."""
     props = ['x', 'y', 'z', 'nx', 'ny', 'nz'] + (['u', 'v'] if uv is not None else []) + \
         ['hair_x', 'hair_y', 'hair_z']
@@ -266,8 +276,10 @@ def write_ply(path, vertices, normals, hair, faces, uv=None, comment='made by fa
         fh.write(face.tobytes())
 
 
-def comb_mesh_file(path, out, comb=None, origin=None, down=DEFAULT_DOWN, lift=DEFAULT_LIFT,
-                   smooth=DEFAULT_SMOOTH, up=(0.0, 1.0, 0.0)):
+def comb_mesh_file(path: str, out: str, comb: Optional[Vec3] = None,
+                   origin: Optional[Vec3] = None, down: float = DEFAULT_DOWN,
+                   lift: float = DEFAULT_LIFT, smooth: float = DEFAULT_SMOOTH,
+                   up: Vec3 = (0.0, 1.0, 0.0)) -> dict[str, Any]:
     """Comb the mesh at ``path`` and write it to ``out`` (PLY) atomically; a summary dict."""
     from .images import ImageError, atomic_outputs
     if os.path.splitext(out)[1].lower() != '.ply':

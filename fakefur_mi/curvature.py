@@ -11,91 +11,26 @@ package's loaders (fakefur_mi.load_file / load_dict, the ``fakefur`` command, th
 and the live view) call it.
 """
 
+from __future__ import annotations
+
+from typing import Optional, TYPE_CHECKING
+from types import ModuleType
+
 import numpy as np
 
-from .bsdfs.fakefur import is_coat
-from .params import FakeFurError, shape_name
+from .mesh import mesh_arrays
+from .params import FakeFurError, is_coat
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
 DIAGONAL = 'vertex_curvature'
 SHEAR = 'vertex_curvature_shear'
 DIVERGENCE = 'vertex_hair_divergence'
 
 
-def mesh_arrays(mi, shape):
-    """(vertices (V, 3), faces (F, 3), unit vertex normals (V, 3)) of a triangle mesh,
-    float64; the normals area-weighted from the faces where the mesh has none. Read
-    from the mesh's own buffers (world space), which every Mitsuba mesh has, also
-    those that ``traverse`` hands out only as a transform (Mitsuba's rectangle)."""
-    v = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
-    f = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
-    if shape.has_vertex_normals():
-        n = np.array(shape.vertex_normals_buffer(), np.float64).reshape(-1, 3)
-    else:
-        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-        n = np.zeros_like(v)
-        for k in range(3):
-            np.add.at(n, f[:, k], fn)
-    return v, f, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
-
-
-def mesh_problem(shape):
-    """Why a furred mesh cannot show its coat, or None: vertices that are not finite
-    numbers (NaN, infinite), or no area at all (every face degenerate). Mitsuba loads
-    both and renders nothing where the coat should be, without a word."""
-    if not shape.is_mesh():
-        return None
-    v = np.array(shape.vertex_positions_buffer(), np.float64).reshape(-1, 3)
-    bad = np.nonzero(~np.all(np.isfinite(v), axis=1))[0]
-    if len(bad):
-        return (f'{len(bad)} of its {len(v)} vertices are not finite numbers (the first: '
-                f'vertex {bad[0]})')
-    f = np.array(shape.faces_buffer(), np.int64).reshape(-1, 3)
-    if len(f) == 0:
-        return 'it has no triangles'
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
-                                axis=1)
-    if not np.any(area > 0.0):
-        return f'it has no area: all its {len(f)} triangles are degenerate'
-    return None
-
-
-def check_furred_mesh(shape):
-    """Raise FakeFurError (one line) where a furred mesh cannot show its coat
-    (mesh_problem)."""
-    problem = mesh_problem(shape)
-    if problem:
-        raise FakeFurError(f'fakefur: the furred {shape_name(shape)} cannot show its coat: '
-                           f'{problem}')
-
-
-NO_FACE = 0xFFFFFFFF
-
-
-def face_neighbours(f):
-    """(F, 3) uint32: for each face the face across the edge opposite each of its
-    corners (corner k's edge joins corners k + 1 and k + 2), NO_FACE on a boundary
-    (and on an edge that more than two faces share)."""
-    f = np.asarray(f, np.int64)
-    nf = len(f)
-    a = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    b = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
-    key = np.minimum(a, b) * (int(f.max()) + 1) + np.maximum(a, b)
-    slot = np.concatenate([np.arange(nf) * 3 + k for k in range(3)])
-    order = np.argsort(key, kind='stable')
-    key, slot = key[order], slot[order]
-    out = np.full(3 * nf, NO_FACE, np.uint32)
-    same = key[1:] == key[:-1]
-    # an edge of exactly two faces: a run of two equal keys
-    alone_before = np.concatenate([[True], ~same[:-1]])
-    alone_after = np.concatenate([~same[1:], [True]])
-    pair = same & alone_before & alone_after
-    i = np.nonzero(pair)[0]
-    out[slot[i]] = slot[i + 1] // 3
-    out[slot[i + 1]] = slot[i] // 3
-    return out.reshape(nf, 3)
-
-
-def vertex_mean(face_values, f, area, vertex_count):
+def vertex_mean(face_values: np.ndarray, f: np.ndarray, area: np.ndarray,
+                vertex_count: int) -> np.ndarray:
     """Per-vertex means of per-face values (F, ...) over the faces around each vertex,
     weighted by the faces' areas (F,)."""
     w = area.reshape((-1,) + (1,) * (np.ndim(face_values) - 1))
@@ -107,7 +42,7 @@ def vertex_mean(face_values, f, area, vertex_count):
     return out / np.maximum(weight, 1e-30).reshape((-1,) + (1,) * (out.ndim - 1))
 
 
-def shape_operator(v, f, n):
+def shape_operator(v: np.ndarray, f: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Per-vertex world-space shape operators (V, 3, 3) of a triangle mesh with vertex
     normals ``n``: on each face the 2x2 operator that maps its edges to the changes of
     the normal along them (least squares over the three edges, as Rusinkiewicz 2004),
@@ -146,7 +81,8 @@ def shape_operator(v, f, n):
     return proj @ kv @ proj
 
 
-def hair_divergence(v, f, n, t):
+def hair_divergence(v: np.ndarray, f: np.ndarray, n: np.ndarray,
+                    t: np.ndarray) -> np.ndarray:
     """Per-vertex surface divergence of the tangential part of a hair field (V,) of a
     triangle mesh: ``t`` (V, 3) the hair direction at the vertices (normalised here),
     ``n`` the unit vertex normals. T_t = T - (T.n) n at each vertex, interpolated
@@ -173,14 +109,14 @@ def hair_divergence(v, f, n, t):
     return vertex_mean(div, f, 0.5 * area2, len(v))
 
 
-def packed(k):
+def packed(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(diagonal (..., 3), shear (..., 3)) of symmetric operators k (..., 3, 3)."""
     k = 0.5 * (k + np.swapaxes(k, -1, -2))
     return (np.stack([k[..., 0, 0], k[..., 1, 1], k[..., 2, 2]], -1),
             np.stack([k[..., 1, 2], k[..., 0, 2], k[..., 0, 1]], -1))
 
 
-def constant_curvature(mi, shape):
+def constant_curvature(mi: ModuleType, shape: mi.Shape) -> tuple[np.ndarray, np.ndarray]:
     """(diagonal, shear) float64 (3,) of a sphere (I / R), a cylinder ((I - a a^T) / r)
     or any other shape that is not a mesh (zero: flat)."""
     k = np.zeros((3, 3))
@@ -194,7 +130,9 @@ def constant_curvature(mi, shape):
     return packed(k)
 
 
-def mesh_curvature(mi, shape, arrays):
+def mesh_curvature(mi: ModuleType, shape: mi.Shape,
+                   arrays: tuple[np.ndarray, np.ndarray, np.ndarray]
+                   ) -> tuple[tuple[None, mi.Texture], ...]:
     """Add the two curvature attributes to a mesh (``arrays``: its mesh_arrays); the
     coat's (diagonal, shear) pair of (None, mesh_attribute texture) that read them."""
     diag, shear = packed(shape_operator(*arrays))
@@ -205,7 +143,8 @@ def mesh_curvature(mi, shape, arrays):
                  for name in (DIAGONAL, SHEAR))
 
 
-def mesh_divergence(mi, shape, attribute, arrays):
+def mesh_divergence(mi: ModuleType, shape: mi.Shape, attribute: str,
+                    arrays: tuple[np.ndarray, np.ndarray, np.ndarray]) -> mi.Texture:
     """Add the hair field's divergence (mesh attribute ``attribute``, world space) to a
     mesh as an attribute (``arrays``: its mesh_arrays); the mesh_attribute texture that
     reads it."""
@@ -217,7 +156,7 @@ def mesh_divergence(mi, shape, attribute, arrays):
     return mi.load_dict({'type': 'mesh_attribute', 'name': DIVERGENCE})
 
 
-def field_attribute(coat):
+def field_attribute(coat: mi.BSDF) -> Optional[str]:
     """The world-space vertex attribute that holds ``coat``'s hair direction, or None
     (a constant, local or combed tangent: no field known at the vertices)."""
     name = coat.tangent_attribute
@@ -226,7 +165,7 @@ def field_attribute(coat):
     return name
 
 
-def with_curvature(scene):
+def with_curvature(scene: mi.Scene) -> mi.Scene:
     """Give each coat with ``curved`` (and no curvature of its own) its shape's
     curvature; ``scene`` is changed in place and returned. A coat on several shapes
     (Mitsuba's loaders merge identical ones) is refused if they are not all meshes or
@@ -234,14 +173,14 @@ def with_curvature(scene):
     instances is refused."""
     import drjit as dr
     import mitsuba as mi
-    seen = {}
+    seen: dict[int, tuple[mi.BSDF, str, bool, np.ndarray]] = {}
     for shape in scene.shapes():
         coat = shape.bsdf()
         if not (is_coat(coat) and coat.wants_curvature):
             continue
         # a mesh with its vertices in reach (Mitsuba's rectangle is a mesh without: flat)
         mesh = shape.is_mesh() and 'vertex_positions' in mi.traverse(shape).keys()
-        const = None if mesh else np.concatenate(constant_curvature(mi, shape))
+        const = np.zeros(6) if mesh else np.concatenate(constant_curvature(mi, shape))
         arrays = mesh_arrays(mi, shape) if mesh else None
         field = None if coat.divergence_given else field_attribute(coat)
         if id(coat) in seen:  # the coat held in seen: its id stays its own
@@ -254,12 +193,14 @@ def with_curvature(scene):
                     f'"{shape.id()}" of different curvature (Mitsuba merges identical '
                     'coats): give them coats that differ, or load with optimize=False')
             if mesh:  # the same textures read this mesh's own
+                assert arrays is not None
                 mesh_curvature(mi, shape, arrays)
                 if field:
                     mesh_divergence(mi, shape, field, arrays)
             continue
         seen[id(coat)] = (coat, shape.id(), mesh, const)
         if mesh:
+            assert arrays is not None
             coat.set_curvature(*mesh_curvature(mi, shape, arrays))
             if field:
                 coat.set_divergence(mesh_divergence(mi, shape, field, arrays))

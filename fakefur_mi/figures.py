@@ -6,10 +6,17 @@ coat, ``dachshund.FIGURE_DENSITY``); bottom row: Table 1 read literally
 coat.
 """
 
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
 FIGURES = (('fig4', 'Figure 4'), ('fig5', 'Figure 5'), ('fig6', 'Figure 6'))
 
 
-def render_figures(res=None, spp=None, seed=0, progress=True):
+def render_figures(res: Optional[tuple[int, int]] = None, spp: Optional[int] = None,
+                   seed: int = 0, progress: bool = True) -> np.ndarray:
     """The figure sheet as an 8-bit sRGB array (rows: calibrated coat, Table 1 literal)."""
     from .images import hstack, label_image, tonemap, vstack
     from .scene import prepared_scene, render_passes, shipped_scene

@@ -7,38 +7,44 @@ colour-science's IEC 61966-2-1 pair, the same one that decodes the model's sRGB
 8-bit default colours (:func:`fakefur_mi.srgb8_to_linear`).
 """
 
+from __future__ import annotations
+
 import contextlib
 import os
 import re
+import secrets
 import tempfile
 import warnings
+from typing import Any, Iterator, Mapping, Optional, Sequence
+from types import ModuleType
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 class ImageError(OSError):
     """An image could not be read or written: the message names the file."""
 
 
-def _colour():
+def _colour() -> ModuleType:
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')  # colour warns about optional scipy/matplotlib
         import colour
     return colour
 
 
-def linear_to_srgb(x):
+def linear_to_srgb(x: ArrayLike) -> np.ndarray:
     """sRGB-encoded values (IEC 61966-2-1) of linear values in [0, 1] (float64)."""
     return _colour().cctf_encoding(np.clip(np.asarray(x, np.float64), 0.0, 1.0),
                                    function='sRGB')
 
 
-def srgb_to_linear(x):
+def srgb_to_linear(x: ArrayLike) -> np.ndarray:
     """Linear values of sRGB-encoded values in [0, 1] (float64)."""
     return _colour().cctf_decoding(np.asarray(x, np.float64), function='sRGB')
 
 
-def as_rgb(img):
+def as_rgb(img: np.ndarray) -> np.ndarray:
     """An image (H, W, C) as RGB (H, W, 3): a mono variant's luminance (C = 1) as grey,
     the first three channels of any other."""
     img = np.asarray(img)
@@ -47,13 +53,13 @@ def as_rgb(img):
     return img[..., :3]
 
 
-def tonemap(img):
+def tonemap(img: np.ndarray) -> np.ndarray:
     """Linear RGB (or a mono variant's luminance) -> 8-bit sRGB (clipped to [0, 1]), as a
     uint8 array (H, W, 3)."""
     return (linear_to_srgb(as_rgb(img)) * 255 + 0.5).astype(np.uint8)
 
 
-def umask_mode():
+def umask_mode() -> int:
     """The mode a new file gets under the process's umask (0666 & ~umask)."""
     mask = os.umask(0)
     os.umask(mask)
@@ -63,7 +69,7 @@ def umask_mode():
 TEMP_PREFIX = '.fakefur-'
 
 
-def _pid_alive(pid):
+def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -73,7 +79,7 @@ def _pid_alive(pid):
     return True
 
 
-def sweep_stale(folder):
+def sweep_stale(folder: str) -> None:
     """Remove ``.fakefur-PID-*`` temporaries in ``folder`` that the user owns and whose
     process is gone (left by a crash that no handler could catch, e.g. a segfault)."""
     try:
@@ -90,7 +96,7 @@ def sweep_stale(folder):
                 os.remove(path)
 
 
-def writable_folder(path):
+def writable_folder(path: str) -> Optional[str]:
     """None if a file can be written at ``path`` (its folder exists and takes files, or
     can be made), else one line saying why. Creates nothing that stays."""
     folder = os.path.dirname(os.path.abspath(path))
@@ -109,7 +115,7 @@ def writable_folder(path):
 
 
 @contextlib.contextmanager
-def atomic_outputs(paths):
+def atomic_outputs(paths: Sequence[str]) -> Iterator[list[str]]:
     """Yield temporary paths beside ``paths``; move them into place only on success.
 
     The folders are checked (and made) first; the temporaries are only named here
@@ -135,7 +141,7 @@ def atomic_outputs(paths):
             except OSError as e:
                 raise ImageError(f'cannot write "{p}": {e.strerror or e}') from None
             sweep_stale(d)
-            token = next(tempfile._get_candidate_names())
+            token = secrets.token_hex(4)
             tmps.append(os.path.join(d, f'{TEMP_PREFIX}{os.getpid()}-{token}'
                                         f'{os.path.splitext(p)[1]}'))
         yield list(tmps)
@@ -155,7 +161,8 @@ def atomic_outputs(paths):
                 os.rmdir(d)
 
 
-def write_exr(path, img, meta=None, layers=None):
+def write_exr(path: str, img: np.ndarray, meta: Optional[Mapping[str, Any]] = None,
+              layers: Optional[Mapping[str, np.ndarray]] = None) -> None:
     """A linear RGB EXR with ``meta`` as fakefur_* header attributes (and extra
     RGB ``layers``, name -> image); a mono variant's luminance is written as grey."""
     import OpenEXR
@@ -167,7 +174,7 @@ def write_exr(path, img, meta=None, layers=None):
     OpenEXR.File(header, channels).write(path)
 
 
-def read_exr(path):
+def read_exr(path: str) -> tuple[np.ndarray, dict[str, Any]]:
     """(image (H, W, 3) float32, header dict) of an RGB or RGBA EXR."""
     import OpenEXR
     if not os.path.isfile(path):
@@ -183,12 +190,12 @@ def read_exr(path):
     raise ImageError(f'"{path}" has channels {", ".join(ch)}; it needs RGB or RGBA')
 
 
-def write_png(path, rgb8):
+def write_png(path: str, rgb8: np.ndarray) -> None:
     from PIL import Image
     Image.fromarray(rgb8).save(path, format='PNG')
 
 
-def read_linear(path):
+def read_linear(path: str) -> np.ndarray:
     """A picture as linear RGB float64 (H, W, 3): an EXR as is, a PNG decoded from sRGB."""
     ext = os.path.splitext(path)[1].lower()
     if not os.path.isfile(path):
@@ -210,7 +217,7 @@ def read_linear(path):
 
 # -- panels: figures made of several renders ------------------------------------
 
-def contact_sheet(frames, cols, gap=4):
+def contact_sheet(frames: Sequence[np.ndarray], cols: int, gap: int = 4) -> np.ndarray:
     h, w = frames[0].shape[:2]
     rows = -(-len(frames) // cols)
     sheet = np.full((rows * h + (rows - 1) * gap, cols * w + (cols - 1) * gap, 3), 255, np.uint8)
@@ -220,17 +227,17 @@ def contact_sheet(frames, cols, gap=4):
     return sheet
 
 
-def hstack(images, gap=6):
+def hstack(images: Sequence[np.ndarray], gap: int = 6) -> np.ndarray:
     sep = np.full((images[0].shape[0], gap, 3), 255, np.uint8)
     return np.concatenate(sum(([sep, im] for im in images[1:]), [images[0]]), axis=1)
 
 
-def vstack(images, gap=6):
+def vstack(images: Sequence[np.ndarray], gap: int = 6) -> np.ndarray:
     sep = np.full((gap, images[0].shape[1], 3), 255, np.uint8)
     return np.concatenate(sum(([sep, im] for im in images[1:]), [images[0]]), axis=0)
 
 
-def label_image(rgb8, lines, height=44):
+def label_image(rgb8: np.ndarray, lines: Sequence[str], height: int = 44) -> np.ndarray:
     """The image with a white caption band of text lines below it."""
     from PIL import Image, ImageDraw, ImageFont
     h, w = rgb8.shape[:2]

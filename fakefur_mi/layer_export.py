@@ -1,7 +1,7 @@
 """The fur layer written out, for Mitsuba's own loaders: ``fakefur layer SCENE -o OUT.xml``.
 
 Mitsuba's ``mi.load_file`` cannot add a shape, so it cannot grow the fur layer that a
-coat with ``shell`` asks for (the package's loaders do: fakefur_mi.layer). This writes
+coat with ``shell`` asks for (the package's loaders do: fakefur_mi.load). This writes
 the scene as the package's loaders make it, in files that ``mi.load_file`` loads as
 they are (after ``import fakefur_mi``, which registers the plugins):
 
@@ -17,38 +17,45 @@ they are (after ``import fakefur_mi``, which registers the plugins):
 All files are written whole or not at all (fakefur_mi.images.atomic_outputs).
 """
 
+from __future__ import annotations
+
 import copy
 import os
 import xml.etree.ElementTree as ET
+from typing import Mapping, Optional, TYPE_CHECKING
+from types import ModuleType
 
 import numpy as np
 
 from . import xmlscene
-from .bsdfs.fakefur import is_coat
 from .curvature import DIAGONAL, DIVERGENCE, SHEAR, constant_curvature
-from .layer import SPREAD, SWAP_TYPES, coated, with_layer
-from .params import FakeFurError, shape_name
+from .load import prepare
+from .shells import SPREAD, SWAP_TYPES, coated
+from .params import FakeFurError, is_coat, shape_name
 from .scene import SceneError, mitsuba_message, scene_tree
 
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
-def _element(tag, **attrs):
-    return ET.Element(tag, **{k: str(v) for k, v in attrs.items()})
+
+def _element(tag: str, **attrs: object) -> ET.Element:
+    return ET.Element(tag, {k: str(v) for k, v in attrs.items()})
 
 
-def _attribute_texture(name, attribute):
+def _attribute_texture(name: str, attribute: str) -> ET.Element:
     tex = _element('texture', type='mesh_attribute', name=name)
     tex.append(_element('string', name='name', value=attribute))
     return tex
 
 
-def _ply_shape(ident, filename, name=None):
+def _ply_shape(ident: Optional[str], filename: str, name: Optional[str] = None) -> ET.Element:
     el = _element('shape', type='ply', **({'id': ident} if ident else {}),
                   **({'name': name} if name else {}))
     el.append(_element('string', name='filename', value=filename))
     return el
 
 
-def _skin_as_ply(skin_el, filename):
+def _skin_as_ply(skin_el: ET.Element, filename: str) -> None:
     """The skin's element made a world-space PLY: its objects (BSDF, emitter, media)
     and face_normals kept, the loader's other properties (the transform) dropped."""
     keep = [k for k in skin_el if not isinstance(k.tag, str) or k.tag in xmlscene.OBJECT_TAGS
@@ -63,7 +70,8 @@ def _skin_as_ply(skin_el, filename):
     ET.indent(skin_el, space='    ', level=1)
 
 
-def _coat_as_written(mi, root, coat_el, shape, coat):
+def _coat_as_written(mi: ModuleType, root: ET.Element, coat_el: ET.Element, shape: mi.Shape,
+                     coat: mi.BSDF) -> None:
     """The coat's element without ``shell`` and ``curved``: the curvature that the
     loaders gave it written as mesh attributes (a mesh) or vectors (a sphere or a
     cylinder)."""
@@ -83,7 +91,8 @@ def _coat_as_written(mi, root, coat_el, shape, coat):
                                               value=xmlscene.numbers(values)))
 
 
-def _shell_element(mi, skin, skin_id, shell, coat_id, filename):
+def _shell_element(mi: ModuleType, skin: mi.Shape, skin_id: str, shell: mi.Shape,
+                   coat_id: Optional[str], filename: str) -> ET.Element:
     """The fakefur_shell shape over ``skin``: a PLY (``filename``) over a mesh, the
     grown sphere or cylinder over one, with the layer's own copy inside its BSDF."""
     bsdf = _element('bsdf', type='fakefur_shell')
@@ -110,17 +119,18 @@ def _shell_element(mi, skin, skin_id, shell, coat_id, filename):
     return el
 
 
-def _integrator(root):
+def _integrator(root: ET.Element) -> None:
     """``path`` and ``prb`` as ``volpath`` and ``prbvolpath`` (their properties are the
     same); a scene without an integrator gets ``volpath`` (Mitsuba's default is path)."""
     el = next((e for e in root if e.tag == 'integrator'), None)
     if el is None:
         xmlscene.insert_first(root, _element('integrator', type='volpath'))
-    elif el.get('type') in SWAP_TYPES:
-        el.set('type', SWAP_TYPES[el.get('type')])
+    elif (kind := el.get('type')) in SWAP_TYPES:
+        el.set('type', SWAP_TYPES[kind or ''])
 
 
-def write_layer_scene(path, out, defines=None):
+def write_layer_scene(path: str, out: str,
+                      defines: Optional[Mapping[str, str]] = None) -> list[str]:
     """Write ``path`` (XML or a Python scene script) with its fur layers grown as files
     that ``mi.load_file`` loads: ``out`` (an .xml) and PLYs beside it. Returns the paths
     written. Raises SceneError (one line) where it cannot."""
@@ -146,7 +156,7 @@ def write_layer_scene(path, out, defines=None):
         if not pairs:
             raise SceneError(f'"{path}" has no coat with "shell": there is no fur layer to '
                              'write')
-        scene = with_layer(scene)
+        scene = prepare(scene)
     except SceneError:
         raise
     except FakeFurError as e:
@@ -161,7 +171,7 @@ def write_layer_scene(path, out, defines=None):
     written = set()  # the coats written (one may be on several shapes)
     for skin, coat in pairs:
         skin_el = xmlscene.by_id(root, skin.id())
-        coat_el = xmlscene.child_object(root, skin_el, 'bsdf')
+        coat_el = xmlscene.child_object(root, skin_el, 'bsdf') if skin_el is not None else None
         if skin_el is None or coat_el is None or not is_coat(coat):
             raise SceneError(f'"{path}": cannot find {shape_name(skin)} and its coat in the '
                              'scene\'s XML')

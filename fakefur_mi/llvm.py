@@ -1,5 +1,9 @@
 """Whether Dr.Jit's LLVM backend can run Mitsuba's kernels on this machine."""
 
+from __future__ import annotations
+
+from typing import Optional
+
 import drjit as dr
 
 # LLVM releases before 17 cannot select x86 code for the fminimum / fmaximum
@@ -12,7 +16,7 @@ class LLVMError(RuntimeError):
     """The LLVM library that Dr.Jit found cannot run fakefur's kernels."""
 
 
-def llvm_problem():
+def llvm_problem() -> Optional[str]:
     """One sentence saying why the LLVM backend cannot be used, or None if it can."""
     version = tuple(dr.detail.llvm_version())
     if not dr.has_backend(dr.JitBackend.LLVM) or version[0] < 0:
@@ -27,7 +31,7 @@ def llvm_problem():
     return None
 
 
-def check_llvm(variant):
+def check_llvm(variant: str) -> None:
     """Raise LLVMError with one clear sentence if ``variant`` needs a usable LLVM."""
     if variant is not None and variant.startswith('llvm_'):
         problem = llvm_problem()

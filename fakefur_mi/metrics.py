@@ -7,23 +7,26 @@
 All take an optional boolean mask (HxW) of the pixels to count.
 """
 
+from __future__ import annotations
+
 import warnings
+from typing import Optional
 
 import numpy as np
 
 EPS = 1e-2
 
 
-def _masked(x, mask):
+def _masked(x: np.ndarray, mask: Optional[np.ndarray]) -> np.ndarray:
     return x if mask is None else x[mask]
 
 
-def rel_mse(test, ref, mask=None):
+def rel_mse(test: np.ndarray, ref: np.ndarray, mask: Optional[np.ndarray] = None) -> float:
     e = (np.asarray(test, np.float64) - ref) ** 2 / (np.asarray(ref, np.float64) ** 2 + EPS)
     return float(np.mean(_masked(e, mask)))
 
 
-def lab(img):
+def lab(img: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
         import colour
@@ -33,7 +36,8 @@ def lab(img):
             xyz, colour.CCS_ILLUMINANTS['CIE 1931 2 Degree Standard Observer']['D65'])
 
 
-def ciede2000(test, ref, mask=None):
+def ciede2000(test: np.ndarray, ref: np.ndarray,
+              mask: Optional[np.ndarray] = None) -> float:
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
         import colour
@@ -41,7 +45,8 @@ def ciede2000(test, ref, mask=None):
     return float(np.mean(_masked(d, mask)))
 
 
-def flip(test, ref, mask=None):
+def flip(test: np.ndarray, ref: np.ndarray,
+         mask: Optional[np.ndarray] = None) -> Optional[float]:
     try:
         import flip_evaluator
     except ImportError:

@@ -4,10 +4,15 @@ The tables here are the single source for the BSDF's parameter parsing, its
 error messages and the documentation; MODEL.md is where they come from.
 """
 
+from __future__ import annotations
+
 import functools
 import math
 import warnings
-from typing import NamedTuple, Optional
+from typing import NamedTuple, Optional, TYPE_CHECKING
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
 
 class Param(NamedTuple):
@@ -75,7 +80,7 @@ HAIR_SHADOWS = ('depth', 'goldman')
 DEFAULT_HAIR_SHADOW = 'depth'
 
 
-def default_text(name):
+def default_text(name: str) -> str:
     """A parameter's default as the documentation tables write it."""
     if name in COLOR_PARAMS:
         d = COLOR_PARAMS[name][0]
@@ -115,7 +120,7 @@ class FakeFurError(ValueError):
 
 
 
-def shape_name(shape):
+def shape_name(shape: mi.Shape) -> str:
     """A shape as messages name it: 'shape "dog"' by its id, or 'the unnamed mesh'
     (sphere, rectangle, ...) where it has none, as shapes in XML often do."""
     if shape.id():
@@ -123,7 +128,13 @@ def shape_name(shape):
     kind = shape.class_name()
     return 'the unnamed ' + ('mesh' if kind.endswith('Mesh') else kind.lower())
 
-def describe_range(lo, hi):
+def is_coat(bsdf: Optional[mi.BSDF]) -> bool:
+    """Whether ``bsdf`` is a ``fakefur`` coat (of any variant): the BSDF says so with
+    ``is_fur_coat``, so that what prepares a scene need not import the plugin."""
+    return getattr(bsdf, 'is_fur_coat', False) is True
+
+
+def describe_range(lo: Optional[float], hi: Optional[float]) -> str:
     if lo is not None and hi is not None:
         return f'in [{lo:g}, {hi:g}]'
     if lo is not None:
@@ -131,7 +142,8 @@ def describe_range(lo, hi):
     return f'<= {hi:g}'
 
 
-def check_range(name, lo, hi, vmin, vmax, what='value'):
+def check_range(name: str, lo: Optional[float], hi: Optional[float], vmin: float,
+                vmax: float, what: str = 'value') -> None:
     """Raise FakeFurError if [vmin, vmax] leaves [lo, hi] (or is not finite)."""
     if not (math.isfinite(vmin) and math.isfinite(vmax)):
         raise FakeFurError(f'fakefur: "{name}" must be finite, got a {what} of '
@@ -144,32 +156,32 @@ def check_range(name, lo, hi, vmin, vmax, what='value'):
                            f'got a {what} of {bad:g}')
 
 
-def check_hair_count(n):
+def check_hair_count(n: float) -> None:
     if not (math.isfinite(n) and (n == 0 or n >= 1)):
         raise FakeFurError(f'fakefur: "hair_count" must be 0 (the n -> infinity limit) '
                            f'or >= 1, got {n:g}')
 
 
-def check_hair_shadow(kind):
+def check_hair_shadow(kind: str) -> None:
     if kind not in HAIR_SHADOWS:
         raise FakeFurError(f'fakefur: "hair_shadow" must be one of '
                            f'{", ".join(HAIR_SHADOWS)}, got "{kind}"')
 
 
-def check_tangent_space(space):
+def check_tangent_space(space: str) -> None:
     if space not in TANGENT_SPACES:
         raise FakeFurError(f'fakefur: "tangent_space" must be one of '
                            f'{", ".join(TANGENT_SPACES)}, got "{space}"')
 
 
-def check_surface_cos(lo, hi):
+def check_surface_cos(lo: float, hi: float) -> None:
     if lo > hi:
         raise FakeFurError(f'fakefur: "surface_cos_min" ({lo:g}) must be <= '
                            f'"surface_cos_max" ({hi:g})')
 
 
 @functools.lru_cache(maxsize=None)
-def srgb8_to_linear(r, g, b):
+def srgb8_to_linear(r: float, g: float, b: float) -> tuple[float, ...]:
     """Linear RGB of an 8-bit sRGB colour (IEC 61966-2-1, through colour-science)."""
     import numpy as np
     with warnings.catch_warnings():

@@ -9,12 +9,21 @@ repository's ``scenes/`` folder) and are found with :mod:`importlib.resources`,
 so they work from a wheel as from a checkout.
 """
 
+from __future__ import annotations
+
 import importlib.resources
 import importlib.util
 import os
 import re
 import sys
 import time
+from typing import Any, Mapping, Optional, TYPE_CHECKING, TextIO, Union
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
 
 class SceneError(ValueError):
@@ -23,12 +32,12 @@ class SceneError(ValueError):
 
 # -- the shipped scenes ----------------------------------------------------------
 
-def scenes_dir():
+def scenes_dir() -> str:
     """The folder of the shipped scenes (the package ``fakefur_mi.scenes``)."""
     return str(importlib.resources.files('fakefur_mi.scenes'))
 
 
-def shipped_scene(name):
+def shipped_scene(name: str) -> str:
     """Path of a shipped scene file, e.g. ``shipped_scene('dachshund_fig4.xml')``."""
     path = os.path.join(scenes_dir(), name)
     if not os.path.isfile(path):
@@ -36,14 +45,14 @@ def shipped_scene(name):
     return path
 
 
-def default_scene():
+def default_scene() -> str:
     """The default scene of ``fakefur render``: the case study's Figure 4."""
     return shipped_scene('dachshund_fig4.xml')
 
 
 # -- variants --------------------------------------------------------------------
 
-def pick_variant(requested=None):
+def pick_variant(requested: Optional[str] = None) -> str:
     """The requested variant (checked), or the fastest usable: cuda, llvm, scalar."""
     import drjit as dr
     import mitsuba as mi
@@ -65,25 +74,26 @@ def pick_variant(requested=None):
     return 'scalar_rgb'
 
 
-def pick_ad_variant(requested=None):
+def pick_ad_variant(requested: Optional[str] = None) -> str:
     """An AD RGB variant for fitting: the requested one, else cuda_ad_rgb or llvm_ad_rgb."""
     if requested is None:
         requested = 'cuda_ad_rgb' if pick_variant() == 'cuda_ad_rgb' else 'llvm_ad_rgb'
     return pick_variant(requested)
 
 
-def set_variant(requested=None):
+def set_variant(requested: Optional[str] = None) -> str:
     """Set (and return) the requested or fastest usable variant; fakefur is registered."""
     import mitsuba as mi
     variant = pick_variant(requested)
     mi.set_variant(variant)
-    import fakefur_mi  # noqa: F401  (registers fakefur for it)
+    from .registry import register
+    register()
     return variant
 
 
 # -- loading ---------------------------------------------------------------------
 
-def root_cause(exc):
+def root_cause(exc: BaseException) -> BaseException:
     """The innermost exception behind ``exc``: Dr.Jit wraps errors raised inside a
     kernel (``... custom differentiable operation. (see above)``) around their cause."""
     seen = set()
@@ -102,7 +112,7 @@ LOCATION = re.compile(r'(?:At|Error while loading|While loading) '
                       r'((.+?) \(line (\d+), col \d+\))')
 
 
-def _element_filename(path, line):
+def _element_filename(path: str, line: int) -> Optional[str]:
     """The ``filename`` of the XML element at ``line`` of ``path``, if it names one
     within its first lines."""
     try:
@@ -114,7 +124,7 @@ def _element_filename(path, line):
     return got.group(1) if got else None
 
 
-def mitsuba_message(exc):
+def mitsuba_message(exc: BaseException) -> str:
     """One line from a Mitsuba loading or rendering error (it may hold a plugin's
     traceback, or wrap the error raised inside a kernel)."""
     if 'see above' in str(exc) or not str(exc).strip():
@@ -156,7 +166,7 @@ def mitsuba_message(exc):
     return last
 
 
-def typed_value(text):
+def typed_value(text: str) -> Union[str, bool, int, float, list[float]]:
     """A -D value as a Python scene script gets it, typed as Mitsuba's XML parser reads
     the same text: true / false -> bool, a whole number -> int, a number -> float,
     comma-separated numbers -> a list of floats, anything else the string itself."""
@@ -178,22 +188,24 @@ def typed_value(text):
     return text
 
 
-def run_scene_script(path, defines):
+def run_scene_script(path: str, defines: Mapping[str, str]) -> dict[str, Any]:
     """The dict scene that the script's ``make_scene(**defines)`` returns (the -D
     strings typed by :func:`typed_value`)."""
-    defines = {k: typed_value(v) if isinstance(v, str) else v for k, v in defines.items()}
+    typed = {k: typed_value(v) if isinstance(v, str) else v for k, v in defines.items()}
     spec = importlib.util.spec_from_file_location('fakefur_scene_script', path)
+    assert spec is not None and spec.loader is not None  # a path to a .py file
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     if not hasattr(module, 'make_scene'):
         raise SceneError(f'scene script "{path}" defines no make_scene(**params)')
     try:
-        return module.make_scene(**defines)
+        return module.make_scene(**typed)
     except TypeError as e:
         raise SceneError(f'scene script "{path}": {e}') from None
 
 
-def scene_tree(path, defines, made_by):
+def scene_tree(path: str, defines: Mapping[str, str],
+               made_by: str) -> tuple[ET.Element, str, dict[str, str]]:
     """(tree, head, defines) of a scene file as an XML tree with its comments: an XML
     scene as it is, with its own head and ``defines`` to load it with; a Python scene
     script run with ``defines`` into a tree (nothing left to define), its head saying
@@ -209,57 +221,32 @@ def scene_tree(path, defines, made_by):
                 f'script {os.path.basename(path)} -->\n')
         return tree, head, {}
     try:
-        tree = xmlscene.parse(path).getroot()
+        root = xmlscene.parse(path).getroot()
     except xmlscene.XMLSceneError as e:
         raise SceneError(str(e)) from None
-    return tree, xmlscene.head_of(path, tree.tag), dict(defines)
+    return root, xmlscene.head_of(path, root.tag), dict(defines)
 
 
-def load_scene(path, defines=None):
+def load_scene(path: str, defines: Optional[Mapping[str, str]] = None) -> mi.Scene:
     """Load an XML scene or a Python scene script, with ``defines`` (name -> str)."""
-    import mitsuba as mi
     defines = defines or {}
     if not os.path.isfile(path):
         raise SceneError(f'scene file "{path}" does not exist')
-    from . import layer
+    from . import load
     from .params import FakeFurError
     try:
         if path.endswith('.py'):
-            scene = layer.load_dict(run_scene_script(path, defines))
-        else:
-            scene = layer.load_file(path, **defines)
+            return load.load_dict(run_scene_script(path, defines))
+        return load.load_file(path, **defines)
     except SceneError:
         raise
-    except FakeFurError as e:  # the fur layer's
+    except FakeFurError as e:  # the preparation's (fakefur_mi.load.prepare)
         raise SceneError(f'"{path}": {str(e).removeprefix("fakefur: ")}') from None
     except Exception as e:  # Mitsuba's parser and plugin errors
         raise SceneError(f'cannot load "{path}": {mitsuba_message(e)}') from None
-    try:
-        check_scene(scene)
-    except SceneError as e:
-        raise SceneError(f'"{path}": {e}') from None
-    return scene
 
 
-def check_scene(scene):
-    """Raise SceneError for what a loaded scene can only tell once shapes have their
-    BSDFs: a fakefur tangent that reads a mesh attribute the mesh does not have, and a
-    furred mesh that cannot show its coat (curvature.mesh_problem)."""
-    from .bsdfs.fakefur import is_coat
-    from .curvature import check_furred_mesh
-    from .params import FakeFurError
-    for shape in scene.shapes():
-        bsdf = shape.bsdf()
-        if not is_coat(bsdf):
-            continue
-        try:
-            check_furred_mesh(shape)
-            bsdf.check_shape(shape)
-        except FakeFurError as e:
-            raise SceneError(str(e).removeprefix('fakefur: ')) from None
-
-
-def set_resolution(scene, res):
+def set_resolution(scene: mi.Scene, res: tuple[int, int]) -> None:
     """Resize the scene's (first) film to ``res`` = (width, height), uncropped."""
     import mitsuba as mi
     params = mi.traverse(scene.sensors()[0])
@@ -275,7 +262,7 @@ def set_resolution(scene, res):
 BYTES_PER_PIXEL = 124
 
 
-def available_memory():
+def available_memory() -> Optional[int]:
     """Bytes of memory available to a new allocation (MemAvailable), or None."""
     try:
         with open('/proc/meminfo') as f:
@@ -290,7 +277,7 @@ def available_memory():
         return None
 
 
-def check_film_memory(width, height):
+def check_film_memory(width: int, height: int) -> None:
     """Refuse, before rendering, a film whose render would not fit in memory."""
     need = width * height * BYTES_PER_PIXEL
     free = available_memory()
@@ -300,7 +287,9 @@ def check_film_memory(width, height):
                          '(--res)')
 
 
-def prepared_scene(path, defines=None, res=None, spp=None):
+def prepared_scene(path: str, defines: Optional[Mapping[str, str]] = None,
+                   res: Optional[tuple[int, int]] = None,
+                   spp: Optional[int] = None) -> tuple[mi.Scene, int]:
     """(scene at ``res`` if given, spp: ``spp``, else the scene's own); a film too big
     for the memory is refused here, before any rendering."""
     if res:
@@ -326,18 +315,19 @@ class Progress:
 
     open = False
 
-    def __init__(self, total, label, stream=None, width=28):
+    def __init__(self, total: int, label: str, stream: Optional[TextIO] = None,
+                 width: int = 28) -> None:
         self.total, self.label, self.width = total, label, width
         self.stream = stream or sys.stderr
         self.start = time.perf_counter()
         self.done = 0
         self.show()
 
-    def step(self, n=1):
+    def step(self, n: int = 1) -> None:
         self.done += n
         self.show()
 
-    def show(self):
+    def show(self) -> None:
         elapsed = time.perf_counter() - self.start
         frac = self.done / self.total if self.total else 1.0
         bar = '#' * int(round(frac * self.width))
@@ -351,7 +341,8 @@ class Progress:
         self.stream.flush()
 
 
-def render_passes(scene, spp, seed, label='render', passes=None, progress=True):
+def render_passes(scene: mi.Scene, spp: int, seed: int, label: str = 'render',
+                  passes: Optional[int] = None, progress: bool = True) -> np.ndarray:
     """Render spp samples per pixel in passes (a progress step each); the mean image
     as float32 numpy (H, W, C)."""
     import drjit as dr
@@ -360,18 +351,19 @@ def render_passes(scene, spp, seed, label='render', passes=None, progress=True):
     passes = passes or min(spp, 16)
     counts = [spp // passes + (1 if i < spp % passes else 0) for i in range(passes)]
     bar = Progress(passes, label) if progress else None
-    acc = None
+    acc: Optional[np.ndarray] = None
     for i, n in enumerate(counts):
         img = mi.render(scene, spp=n, seed=seed * 100003 + i)
         dr.eval(img)
-        img = np.array(img, dtype=np.float64) * n
-        acc = img if acc is None else acc + img
+        part = np.array(img, dtype=np.float64) * n
+        acc = part if acc is None else acc + part
         if bar:
             bar.step()
+    assert acc is not None  # one pass at least
     return (acc / spp).astype(np.float32)
 
 
-def orbit_target(scene):
+def orbit_target(scene: mi.Scene) -> tuple[np.ndarray, np.ndarray]:
     """(camera origin, the point it orbits): where its view ray passes the objects'
     centre (the shapes but one called ``floor``)."""
     import mitsuba as mi
@@ -386,7 +378,8 @@ def orbit_target(scene):
     return origin, origin + forward * float(np.dot(centre - origin, forward))
 
 
-def orbit_transform(origin, target, angle):
+def orbit_transform(origin: np.ndarray, target: np.ndarray,
+                    angle: float) -> mi.ScalarTransform4f:
     """The camera's to_world turned by ``angle`` (radians) about the vertical through
     ``target``."""
     import math

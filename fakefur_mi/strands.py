@@ -12,12 +12,18 @@ into the same scene with strands over a Lambertian skin. ``hybrid_scene``
 where hairs are resolved or in silhouette, fake fur for the rest of the density.
 """
 
+from __future__ import annotations
+
 import math
 import os
 import time
 from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
 
 BATCH = 1 << 21  # roots per Mitsuba call: bounds the JIT's memory
@@ -33,26 +39,27 @@ class Strands:
     radius_base: float
     radius_tip: float
     seconds: float = 0.0   # time taken to grow them
-    normals: np.ndarray = None  # (N, 3) float32, the skin's shading normals at the roots
+    normals: Optional[np.ndarray] = None  # (N, 3) float32, the skin's shading normals at the roots
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self.roots)
 
     @property
-    def tips(self):
+    def tips(self) -> np.ndarray:
         return self.roots + self.tangents * self.length
 
     @property
-    def hair_area(self):
+    def hair_area(self) -> float:
         return self.length * (self.radius_base + self.radius_tip)
 
 
-def strand_count(area, density, rng):
+def strand_count(area: float, density: float, rng: np.random.Generator) -> int:
     """A Poisson number of hairs for ``density`` per unit area over ``area``."""
     return int(rng.poisson(density * area))
 
 
-def spread_directions(t, spread_degrees, rng, normals=None):
+def spread_directions(t: np.ndarray, spread_degrees: float, rng: np.random.Generator,
+                      normals: Optional[np.ndarray] = None) -> np.ndarray:
     """Unit directions (N, 3) turned from ``t`` (N, 3, unit) by fakefur's ``spread``: von
     Mises-Fisher about each, concentration 1 / sigma^2 (sigma in radians), drawn exactly
     (the inverse CDF of T'.T, a uniform azimuth). A hair turned into the skin (``normals``
@@ -77,8 +84,11 @@ def spread_directions(t, spread_degrees, rng, normals=None):
     return (out / np.linalg.norm(out, axis=1)[:, None]).astype(np.float32)
 
 
-def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vertex_hair',
-         tangent=None, direction=None, spread=0.0):
+def grow(mesh: mi.Mesh, density: float, length: float, radius_base: float,
+         radius_tip: float, seed: int = 0, attribute: str = 'vertex_hair',
+         tangent: Optional[Sequence[float]] = None,
+         direction: Optional[Callable[[mi.SurfaceInteraction3f], mi.Vector3f]] = None,
+         spread: float = 0.0) -> Strands:
     """Grow strands on ``mesh`` (a Mitsuba mesh in a JIT variant).
 
     The hair direction is the mesh attribute ``attribute`` (world space) or, if
@@ -98,7 +108,9 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
     n = strand_count(float(dr.slice(mesh.surface_area())), density, rng)
     # under its own id: Mitsuba renames a loaded object to its key
     scene = mi.load_dict({'type': 'scene', (mesh.id() or 'skin'): mesh})
-    roots, tangents, normals = [], [], []
+    roots: list[np.ndarray] = []
+    tangents: list[np.ndarray] = []
+    normals: list[np.ndarray] = []
     for start in range(0, n, BATCH):
         m = min(BATCH, n - start)
         u = rng.random((2, m), dtype=np.float32)
@@ -121,14 +133,14 @@ def grow(mesh, density, length, radius_base, radius_tip, seed=0, attribute='vert
         tangents.append(spread_directions(np.array(t, dtype=np.float32).T[ok], spread, rng,
                                           n_root))
         normals.append(n_root)
-    roots = np.concatenate(roots) if roots else np.zeros((0, 3), np.float32)
-    tangents = np.concatenate(tangents) if tangents else np.zeros((0, 3), np.float32)
-    normals = np.concatenate(normals) if normals else np.zeros((0, 3), np.float32)
-    return Strands(roots, tangents, float(length), float(radius_base), float(radius_tip),
-                   time.perf_counter() - t0, normals)
+    def joined(parts: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros((0, 3), np.float32)
+
+    return Strands(joined(roots), joined(tangents), float(length), float(radius_base),
+                   float(radius_tip), time.perf_counter() - t0, joined(normals))
 
 
-def write(strands, curve_path, tangents_path):
+def write(strands: Strands, curve_path: str, tangents_path: str) -> None:
     """A linearcurve file (two control points ``x y z radius`` per strand, a blank
     line between strands) and the per-strand directions as float32 .npy."""
     n = len(strands)
@@ -143,7 +155,7 @@ def write(strands, curve_path, tangents_path):
     np.save(tangents_path, strands.tangents.astype(np.float32))
 
 
-def hair_sigma_a(color, beta_n=0.3):
+def hair_sigma_a(color: Sequence[float], beta_n: float = 0.3) -> list[float]:
     """sigma_a of Mitsuba's ``hair`` BSDF for a hair of colour ``color`` (linear RGB),
     by Chiang et al. 2016's fit, eq. (9)."""
     c = np.clip(np.asarray(color, dtype=np.float64), 1e-4, 1.0)
@@ -152,8 +164,9 @@ def hair_sigma_a(color, beta_n=0.3):
     return list((np.log(c) / d) ** 2)
 
 
-def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_strand',
-                 normalization='goldman'):
+def strand_scene(fur_scene: Mapping[str, Any], shape_key: str, curve_path: str,
+                 tangents_path: str, bsdf: str = 'fakefur_strand',
+                 normalization: str = 'goldman') -> dict[str, Any]:
     """The dict scene ``fur_scene`` with its fakefur shape ``shape_key`` turned into a
     Lambertian skin (kd_skin * skin_color) under explicit strands.
 
@@ -185,7 +198,8 @@ def strand_scene(fur_scene, shape_key, curve_path, tangents_path, bsdf='fakefur_
     return scene
 
 
-def strands_shape(fur, curve_path, tangents_path, normalization='goldman'):
+def strands_shape(fur: Mapping[str, Any], curve_path: str, tangents_path: str,
+                  normalization: str = 'goldman') -> dict[str, Any]:
     """The ``linearcurve`` shape dict of strands written by ``write``, shaded by
     ``fakefur_strand`` with the hair parameters of the fakefur dict ``fur``."""
     hair = fur.get('hair_color', {'type': 'rgb', 'value': list(DEFAULT_HAIR)})

@@ -22,6 +22,8 @@ All problems are :class:`ViewError` with one line naming the control, its range
 and the value.
 """
 
+from __future__ import annotations
+
 import copy
 import difflib
 import gc
@@ -29,18 +31,31 @@ import math
 import os
 import re
 import xml.etree.ElementTree as ET
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
 from . import xmlscene
-from .bsdfs.fakefur import is_coat
 from .images import atomic_outputs, tonemap, write_exr, write_png
-from .layer import with_layer
+from .load import prepare
 from .params import (COLOR_PARAMS, FLOAT_PARAMS, LAYER_HEIGHT_PARAMS, TANGENT_SPACES,
                      DEFAULT_TANGENT_SPACE, FakeFurError,
-                     check_hair_count, check_range, srgb8_to_linear)
-from .scene import (SceneError, check_film_memory, check_scene, mitsuba_message,
+                     check_hair_count, check_range, is_coat, srgb8_to_linear)
+from .scene import (SceneError, check_film_memory, mitsuba_message,
                     orbit_target, scene_tree, set_resolution)
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
+
+
+# a control's value as the page sends it (a number, a bool, a string, three numbers), and
+# what a control does with one: check (and normalise) it, push it into the scene's
+# parameters, write it into the scene's XML tree
+Value = Any
+Check = Callable[[Value], Value]
+Push = Callable[[Value], None]
+Write = Callable[[ET.Element, Value], None]
 
 
 class ViewError(ValueError):
@@ -62,7 +77,7 @@ MAX_SPP = 65536
 MAX_HAIR_COUNT = 1000    # the slider's end (any count >= 1 is accepted)
 
 
-def _number(name, v):
+def _number(name: str, v: Value) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ViewError(f'"{name}" must be a number, got {v!r}')
     v = float(v)
@@ -71,31 +86,31 @@ def _number(name, v):
     return v
 
 
-def _whole(name, v, lo, hi):
+def _whole(name: str, v: Value, lo: int, hi: int) -> int:
     v = _number(name, v)
     if v != int(v) or not lo <= v <= hi:
         raise ViewError(f'"{name}" must be a whole number in [{lo}, {hi}], got {v:g}')
     return int(v)
 
 
-def _fakefur_check(fn, *args):
+def _fakefur_check(fn: Callable[..., None], *args: Any) -> None:
     try:
         fn(*args)
     except FakeFurError as e:
         raise ViewError(str(e).removeprefix('fakefur: ')) from None
 
 
-def hex_to_linear(text):
+def hex_to_linear(text: str) -> list[float]:
     r, g, b = (int(text[i:i + 2], 16) for i in (1, 3, 5))
     return list(srgb8_to_linear(r, g, b))
 
 
-def linear_to_hex(rgb):
+def linear_to_hex(rgb: Sequence[float]) -> str:
     c = tonemap(np.asarray(rgb, np.float64).reshape(1, 1, 3))[0, 0]
     return '#' + ''.join(f'{int(x):02x}' for x in c)
 
 
-def f32(x):
+def f32(x: float) -> float:
     return float(np.float32(x))
 
 
@@ -103,13 +118,15 @@ class Control:
     """One control of the page: what it shows (``spec``), how a value is checked,
     pushed into the scene's parameters and written into the XML tree."""
 
-    def __init__(self, cid, label, group, kind, value, lo=None, hi=None, doc='',
-                 options=None, check=None, push=None, write=None, reload=False):
+    def __init__(self, cid: str, label: str, group: str, kind: str, value: Value,
+                 lo: Optional[float] = None, hi: Optional[float] = None, *, check: Check,
+                 write: Write, doc: str = '', options: Optional[Sequence[str]] = None,
+                 push: Optional[Push] = None, reload: bool = False) -> None:
         self.id, self.label, self.group, self.kind = cid, label, group, kind
         self.value, self.lo, self.hi, self.doc, self.options = value, lo, hi, doc, options
         self.check, self.push, self.write, self.reload = check, push, write, reload
 
-    def spec(self):
+    def spec(self) -> dict[str, Any]:
         s = {'id': self.id, 'label': self.label, 'group': self.group, 'kind': self.kind,
              'value': self.value, 'doc': self.doc, 'reload': self.reload}
         if self.lo is not None:
@@ -122,7 +139,8 @@ class Control:
 class View:
     """A scene to look at and tune: controls, camera, progressive image."""
 
-    def __init__(self, path, defines=None, res=(320, 160), spp=64):
+    def __init__(self, path: str, defines: Optional[Mapping[str, str]] = None,
+                 res: tuple[int, int] = (320, 160), spp: int = 64) -> None:
         import mitsuba as mi
         self.mi = mi
         self.path = path
@@ -133,16 +151,16 @@ class View:
         self.tree, self.head, self.defines = scene_tree(path, defines or {},
                                                         'saved by fakefur view')
         xmlscene.name_objects(self.tree)
-        self.values = {}            # control id -> value the user set
-        self.camera_to_world = None  # set once the camera moves
-        self.res = tuple(res)
+        self.values: dict[str, Value] = {}  # control id -> value the user set
+        self.camera_to_world: Optional[np.ndarray] = None  # set once the camera moves
+        self.res = (int(res[0]), int(res[1]))
         self.spp_target = spp
         self._load(self.look_tree())
         self.reset()
 
     # -- the scene as a tree ---------------------------------------------------
 
-    def look_tree(self, out_dir=None):
+    def look_tree(self, out_dir: Optional[str] = None) -> ET.Element:
         """A copy of the scene's tree with every changed value in place; relative file
         names made valid from ``out_dir`` (absolute where it is None)."""
         root = copy.deepcopy(self.tree)  # its comments too (a text round trip drops them)
@@ -166,31 +184,27 @@ class View:
         xmlscene.rebase_paths(root, self.base, out_dir)
         return root
 
-    def _sensor_element(self, root):
+    def _sensor_element(self, root: ET.Element) -> ET.Element:
         el = xmlscene.by_id(root, self.sensor_id) if hasattr(self, 'sensor_id') else None
         return el if el is not None else next(e for e in root if e.tag == 'sensor')
 
-    def _load(self, root):
+    def _load(self, root: ET.Element) -> None:
         mi = self.mi
         text = xmlscene.to_text(root, self.head)
         try:
             scene = mi.load_string(text, **self.defines)
         except Exception as e:
             raise ViewError(f'cannot load "{self.path}": {mitsuba_message(e)}') from None
-        try:  # the fur layer of coats with "shell" (its height follows the length at load)
-            scene = with_layer(scene)
+        try:  # checked, and the layer grown (its height follows the length at load)
+            scene = prepare(scene)
         except FakeFurError as e:
             raise ViewError(f'"{self.path}": {str(e).removeprefix("fakefur: ")}') from None
-        try:
-            check_scene(scene)
-        except SceneError as e:
-            raise ViewError(f'"{self.path}": {e}') from None
         if not scene.sensors():
             raise ViewError(f'scene "{self.path}" has no sensor to render from')
         check_film_memory(*self.res)
         set_resolution(scene, self.res)
         self.scene = scene
-        self._frozen = None  # the frozen render: a new scene records anew
+        self._frozen: Optional[Frames] = None  # the frozen render: a new scene records anew
         # a scene replaced by a reload may sit in reference cycles: freed now, so that
         # the next recording finds no object that the new scene does not hold
         gc.collect()
@@ -201,10 +215,10 @@ class View:
 
     # -- controls ----------------------------------------------------------------
 
-    def _build_controls(self):
+    def _build_controls(self) -> None:
         p = self.params
         keys = list(p.keys())
-        self.controls = {}
+        self.controls: dict[str, Control] = {}
         for prefix in [k[:-len('.hair_count')] for k in keys if k.endswith('.hair_count')]:
             self._fakefur_controls(prefix)
         for emitter in self.scene.emitters():
@@ -215,13 +229,13 @@ class View:
             if cid in self.controls:
                 self.controls[cid].value = self._shown(self.controls[cid], v)
 
-    def _shown(self, control, v):
+    def _shown(self, control: Control, v: Value) -> Value:
         return linear_to_hex(v) if control.kind == 'color' else v
 
-    def _add(self, control):
+    def _add(self, control: Control) -> None:
         self.controls[control.id] = control
 
-    def _fakefur_controls(self, prefix):
+    def _fakefur_controls(self, prefix: str) -> None:
         mi, p = self.mi, self.params
         group = f'{prefix} (fakefur)'
         root = self.tree
@@ -230,8 +244,8 @@ class View:
         coat = p.properties[f'{prefix}.hair_count'][2]
         regrow = is_coat(coat) and coat.layer_grown
 
-        def write_prop(el_factory):
-            def write(tree, v):
+        def write_prop(el_factory: Callable[[Value], ET.Element]) -> Write:
+            def write(tree: ET.Element, v: Value) -> None:
                 el = xmlscene.object_at(tree, prefix)
                 if el is None:
                     raise ViewError(f'cannot find "{prefix}" in the scene to save it')
@@ -246,7 +260,7 @@ class View:
             if isinstance(value, mi.Color3f):
                 lin = [float(c[0]) for c in value]
 
-                def check(v, name=name):
+                def check(v: Value, name: str = name) -> list[float]:
                     if isinstance(v, str) and re.fullmatch(r'#[0-9a-fA-F]{6}', v):
                         return [f32(c) for c in hex_to_linear(v)]
                     if not (isinstance(v, list) and len(v) == 3):
@@ -257,11 +271,13 @@ class View:
                         raise ViewError(f'"{name}" must be >= 0, got {min(c):g}')
                     return [f32(x) for x in c]
 
-                def push(v, key=key):
+                def push(v: Value, key: str = key) -> None:
                     p[key] = _opaque(mi.Color3f(*v))
 
-                write = write_prop(lambda v, name=name: ET.Element(
-                    'rgb', name=name, value=xmlscene.numbers(v)))
+                def rgb(v: Value, name: str = name) -> ET.Element:
+                    return ET.Element('rgb', name=name, value=xmlscene.numbers(v))
+
+                write = write_prop(rgb)
                 self._add(Control(f'{prefix}.{name}', name, group, 'color',
                                   linear_to_hex(lin), doc=doc, check=check, push=push,
                                   write=write))
@@ -288,12 +304,12 @@ class View:
         hkey = f'{prefix}.hair_count'
         n = float(p[hkey][0])
 
-        def check_count(v):
+        def check_count(v: Value) -> float:
             v = _number('hair_count', v)
             _fakefur_check(check_hair_count, v)
             return v
 
-        def push_count(v):
+        def push_count(v: Value) -> None:
             p[hkey] = _opaque(mi.Float(v))
 
         self._add(Control(f'{prefix}.hair_count', 'hair_count', group, 'int', n, 0,
@@ -307,7 +323,7 @@ class View:
         if tkey in p and isinstance(p[tkey], mi.Vector3f):
             t = [float(c[0]) for c in p[tkey]]
 
-            def check_tangent(v):
+            def check_tangent(v: Value) -> list[float]:
                 if not (isinstance(v, list) and len(v) == 3):
                     raise ViewError(f'"tangent" must be three numbers, got {v!r}')
                 c = [_number('tangent', x) for x in v]
@@ -315,7 +331,7 @@ class View:
                     raise ViewError('"tangent" must not be (0, 0, 0)')
                 return [f32(x) for x in c]
 
-            def push_tangent(v):
+            def push_tangent(v: Value) -> None:
                 p[tkey] = _opaque(mi.Vector3f(*v))
 
             self._add(Control(f'{prefix}.tangent', 'tangent', group, 'vector', t, -1.0, 1.0,
@@ -329,7 +345,7 @@ class View:
         ts = xmlscene.property_of(el, 'tangent_space') if el is not None else None
         ts_value = ts.get('value') if ts is not None else DEFAULT_TANGENT_SPACE
 
-        def check_space(v):
+        def check_space(v: Value) -> str:
             if v not in TANGENT_SPACES:
                 raise ViewError(f'"tangent_space" must be one of {", ".join(TANGENT_SPACES)}'
                                 f', got {v!r}')
@@ -349,13 +365,14 @@ class View:
                               lambda v: ET.Element('string', name='tangent_space', value=v)),
                           reload=True))
 
-    def _switch(self, prefix, group, coat, name, doc, write_prop):
+    def _switch(self, prefix: str, group: str, coat: mi.BSDF, name: str, doc: str,
+                write_prop: Callable[[Callable[[Value], ET.Element]], Write]) -> None:
         """A boolean property of the coat, applied by reloading the scene; shown as the
         loaded coat has it (a ``$name`` default resolved)."""
         value = bool(coat.multiple_scattering if name == 'multiple_scattering'
                      else coat.wants_hybrid)
 
-        def check(v):
+        def check(v: Value) -> bool:
             if not isinstance(v, bool):
                 raise ViewError(f'"{name}" must be true or false, got {v!r}')
             return v
@@ -365,13 +382,16 @@ class View:
                               'boolean', name=name, value='true' if v else 'false')),
                           reload=True))
 
-    def _float_control(self, prefix, group, name, doc, v, kind, lo, hi, bounds, write_prop,
-                       reload=False):
+    def _float_control(self, prefix: str, group: str, name: str, doc: str, v: float,
+                       kind: str, lo: float, hi: float,
+                       bounds: tuple[Optional[float], Optional[float]],
+                       write_prop: Callable[[Callable[[Value], ET.Element]], Write],
+                       reload: bool = False) -> None:
         mi, p = self.mi, self.params
         key = f'{prefix}.{name}.value'
         cid = f'{prefix}.{name}'
 
-        def check(value):
+        def check(value: Value) -> float:
             value = _number(name, value)
             _fakefur_check(check_range, name, bounds[0], bounds[1], value, value)
             if name in ('surface_cos_min', 'surface_cos_max'):
@@ -384,7 +404,7 @@ class View:
                                         f'"surface_cos_max" ({b:g})')
             return f32(value)
 
-        def push(value):
+        def push(value: Value) -> None:
             p[key] = _opaque(mi.Float(value))
 
         self._add(Control(cid, name, group, kind, v, lo, hi, doc=doc, check=check, push=push,
@@ -392,7 +412,7 @@ class View:
                               'float', name=name, value=xmlscene.number(value))),
                           reload=reload))
 
-    def _light_controls(self, ident):
+    def _light_controls(self, ident: str) -> None:
         mi, p = self.mi, self.params
         if not ident:
             return
@@ -404,18 +424,21 @@ class View:
                 strength = float(base.max())
                 chroma = base / strength if strength > 0 else np.ones(3)
 
-                def check(v, prop=prop):
+                def check(v: Value, prop: str = prop) -> float:
                     v = _number('strength', v)
                     if v < 0:
                         raise ViewError(f'"strength" of light "{ident}" must be >= 0, '
                                         f'got {v:g}')
                     return f32(v)
 
-                def push(v, key=key, chroma=chroma):
+                def push(v: Value, key: str = key, chroma: np.ndarray = chroma) -> None:
                     p[key] = _opaque(mi.Color3f(*[f32(c * v) for c in chroma]))
 
-                def write(tree, v, prop=prop, chroma=chroma):
+                def write(tree: ET.Element, v: Value, prop: str = prop,
+                          chroma: np.ndarray = chroma) -> None:
                     el = xmlscene.by_id(tree, ident)
+                    if el is None:
+                        raise ViewError(f'cannot find light "{ident}" in the scene to save it')
                     xmlscene.set_property(tree, el, ET.Element(
                         'rgb', name=prop, value=xmlscene.numbers([f32(c * v) for c in chroma])))
 
@@ -433,8 +456,8 @@ class View:
         azimuth = math.degrees(math.atan2(towards[0], towards[2]))
         elevation = math.degrees(math.asin(max(-1.0, min(1.0, towards[1]))))
 
-        def angle(label, lo, hi):
-            def check(v):
+        def angle(label: str, lo: float, hi: float) -> Check:
+            def check(v: Value) -> float:
                 v = _number(label, v)
                 if not lo <= v <= hi:
                     raise ViewError(f'"{label}" of light "{ident}" must be in [{lo}, {hi}] '
@@ -442,11 +465,13 @@ class View:
                 return v
             return check
 
-        def push(_v):
+        def push_direction(_v: Value) -> None:
             p[f'{ident}.to_world'] = self._light_transform(ident)
 
-        def write(tree, _v):
+        def write_direction(tree: ET.Element, _v: Value) -> None:
             el = xmlscene.by_id(tree, ident)
+            if el is None:
+                raise ViewError(f'cannot find light "{ident}" in the scene to save it')
             xmlscene.remove_property(el, 'direction')
             xmlscene.set_property(tree, el, xmlscene.matrix_element(
                 'to_world', np.array(self._light_transform(ident).matrix, np.float64)))
@@ -455,9 +480,10 @@ class View:
                                  ('elevation', elevation, -90.0, 90.0)):
             self._add(Control(f'{ident}.{label}', label, group, 'linear', round(v, 3), lo, hi,
                               doc=f'{label} of the direction the light comes from, degrees',
-                              check=angle(label, lo, hi), push=push, write=write))
+                              check=angle(label, lo, hi), push=push_direction,
+                              write=write_direction))
 
-    def _light_transform(self, ident):
+    def _light_transform(self, ident: str) -> mi.ScalarTransform4f:
         az = math.radians(self.controls[f'{ident}.azimuth'].value)
         el = math.radians(self.controls[f'{ident}.elevation'].value)
         towards = np.array([math.cos(el) * math.sin(az), math.sin(el),
@@ -467,10 +493,10 @@ class View:
         return self.mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[float(c) for c in d],
                                                    up=up)
 
-    def _render_controls(self):
+    def _render_controls(self) -> None:
         group = 'render'
 
-        def side(label):
+        def side(label: str) -> Check:
             return lambda v: _whole(label, v, 16, MAX_SIDE)
 
         self._add(Control('render.spp', 'spp', group, 'int', self.spp_target, 1, 4096,
@@ -484,10 +510,10 @@ class View:
                           doc='film height, pixels', check=side('height'),
                           write=lambda tree, v: None))
 
-    def specs(self):
+    def specs(self) -> list[dict[str, Any]]:
         return [c.spec() for c in self.controls.values()]
 
-    def check(self, values):
+    def check(self, values: Mapping[str, Value]) -> dict[str, Value]:
         """``values`` (control id -> value) checked and normalised; ViewError names the
         first bad one. Nothing is changed."""
         if not isinstance(values, dict) or not values:
@@ -509,7 +535,7 @@ class View:
                 raise ViewError(str(e).replace('(--res)', '(a smaller width and height)'))
         return out
 
-    def set(self, values):
+    def set(self, values: Mapping[str, Value]) -> None:
         """Apply checked ``values``: parameters through ``params.update()`` (no new
         kernel), the two kernel switches and the resolution by reloading/resizing. On a
         failed reload nothing changes."""
@@ -533,7 +559,8 @@ class View:
             if cid in ('render.width', 'render.height'):
                 continue
             self.values[cid] = v
-            control.push(v)
+            if control.push is not None:  # a reload applied it (a switch's)
+                control.push(v)
         res = (values.get('render.width', self.res[0]), values.get('render.height', self.res[1]))
         if res != self.res:
             self.res = res
@@ -548,7 +575,7 @@ class View:
 
     # -- the camera -----------------------------------------------------------
 
-    def _init_camera(self):
+    def _init_camera(self) -> None:
         key = f'{self.sensor_id}.to_world'
         m = np.array(self.params[key].matrix, np.float64).reshape(4, 4)
         if getattr(self, 'orbit', None) is not None:
@@ -560,24 +587,25 @@ class View:
                       'arm': np.array(origin, np.float64) - np.array(target, np.float64)}
         self.distance0 = float(np.linalg.norm(self.orbit['arm'])) or 1.0
 
-    def _camera_frame(self):
+    def _camera_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         arm = self.orbit['arm']
         forward = -arm / np.linalg.norm(arm)
         right = np.cross(self.axis, forward)
         right /= np.linalg.norm(right)
         return forward, right, np.cross(forward, right)
 
-    def move(self, orbit=(0.0, 0.0), pan=(0.0, 0.0), zoom=1.0):
+    def move(self, orbit: tuple[float, float] = (0.0, 0.0), pan: tuple[float, float] = (0.0, 0.0),
+             zoom: float = 1.0) -> None:
         """Turn the camera about the scene (orbit: pixels dragged), slide it (pan:
         pixels) or move it nearer (zoom < 1) or away; the image restarts."""
-        orbit = [_number('orbit', v) for v in orbit]
-        pan = [_number('pan', v) for v in pan]
+        orbit_px = [_number('orbit', v) for v in orbit]
+        pan_px = [_number('pan', v) for v in pan]
         zoom = _number('zoom', zoom)
         if not 0.01 <= zoom <= 100:
             raise ViewError(f'"zoom" must be in [0.01, 100], got {zoom:g}')
         arm = self.orbit['arm']
         # orbit: yaw about the axis, pitch about the camera's right, short of the poles
-        yaw, pitch = -orbit[0] * 0.01, orbit[1] * 0.01  # dragging down looks from above
+        yaw, pitch = -orbit_px[0] * 0.01, orbit_px[1] * 0.01  # dragging down looks from above
         arm = _rotate(arm, self.axis, yaw)
         _, right, _ = self._camera_frame()
         polar = math.acos(np.clip(np.dot(arm, self.axis) / np.linalg.norm(arm), -1, 1))
@@ -588,12 +616,12 @@ class View:
                              100 * self.distance0))
         arm = arm / np.linalg.norm(arm) * dist
         self.orbit['arm'] = arm
-        if pan[0] or pan[1]:
+        if pan_px[0] or pan_px[1]:
             _, right, up = self._camera_frame()
             fov = float(self.params[f'{self.sensor_id}.x_fov'][0])
             per_px = 2 * dist * math.tan(math.radians(fov) / 2) / self.res[0]
-            self.orbit['target'] = self.orbit['target'] + per_px * (-pan[0] * right +
-                                                                    pan[1] * up)
+            self.orbit['target'] = self.orbit['target'] + per_px * (-pan_px[0] * right +
+                                                                    pan_px[1] * up)
         t = self.orbit['target']
         o = t + self.orbit['arm']
         self.camera_to_world = np.array(self.mi.ScalarTransform4f().look_at(
@@ -606,22 +634,23 @@ class View:
             self._push_camera()
         self.reset()
 
-    def _split(self):
+    def _split(self) -> bool:
         """Whether a coat of the scene is split by the hybrid for the camera."""
         return any(is_coat(s.bsdf()) and s.bsdf().split for s in self.scene.shapes())
 
-    def _push_camera(self):
+    def _push_camera(self) -> None:
+        assert self.camera_to_world is not None  # the camera has moved
         self.params[f'{self.sensor_id}.to_world'] = self.mi.ScalarTransform4f(
             self.camera_to_world.astype(np.float32).tolist())
         self.params.update()
 
     # -- the image -------------------------------------------------------------
 
-    def reset(self):
-        self.acc = None
+    def reset(self) -> None:
+        self.acc: Optional[np.ndarray] = None
         self.spp = 0
 
-    def render_frame(self):
+    def render_frame(self) -> int:
         """Add one sample per pixel to the image; its spp so far."""
         import drjit as dr
         if self._frozen is None:
@@ -633,13 +662,13 @@ class View:
         self.spp += 1
         return self.spp
 
-    def image(self):
+    def image(self) -> np.ndarray:
         """The accumulated mean image (H, W, 3), linear float32."""
         if self.acc is None:
             return np.zeros((self.res[1], self.res[0], 3), np.float32)
         return (self.acc / self.spp).astype(np.float32)
 
-    def save(self, folder):
+    def save(self, folder: str) -> list[str]:
         """Write the image (EXR and PNG) and the look (XML) as ``STEM-NNN.*`` under
         ``folder``; the three paths. Names come from the scene, never from outside."""
         folder = os.path.abspath(folder)
@@ -659,7 +688,7 @@ class View:
         return paths
 
 
-def _opaque(value):
+def _opaque(value: Any) -> Any:
     """``value`` (a Dr.Jit array) made opaque: a new value of a parameter is then an
     input of the frozen render, not a constant that it would record anew."""
     import drjit as dr
@@ -667,7 +696,34 @@ def _opaque(value):
     return value
 
 
-def frame_function(mi):
+class Frames:
+    """f(scene, seed) of :func:`frame_function`: a frozen render of 1 spp where Dr.Jit
+    records one (``frozen``, its ``n_recordings`` for the tests; None once it fell
+    back), else traced."""
+
+    def __init__(self, mi: ModuleType, traced: Callable[[Any, int], Any],
+                 frozen: Optional[Callable[..., Any]]) -> None:
+        self.mi, self.traced, self.frozen = mi, traced, frozen
+
+    def __call__(self, scene: Any, seed: int) -> Any:  # an mi.Scene; an mi.TensorXf
+        import drjit as dr
+        mi = self.mi
+        if self.frozen is None:
+            return self.traced(scene, seed)
+        try:
+            return self.frozen(scene, dr.opaque(mi.UInt32, seed))
+        except RuntimeError as e:
+            why = str(e.__cause__ or '')
+            if 'validate()' not in why:
+                raise
+            self.frozen = None
+            mi.Log(mi.LogLevel.Warn, 'fakefur view: frames are traced, not frozen (slower):'
+                   ' a plugin that the scene does not hold is alive in this process, and '
+                   'Dr.Jit cannot freeze a render that reaches it')
+            return self.traced(scene, seed)
+
+
+def frame_function(mi: ModuleType) -> Frames:
     """f(scene, seed): a 1-spp render of ``scene``. In JIT variants a frozen function
     (``dr.freeze``), the seed an opaque UInt32 so that each frame replays the one
     recording; it holds to one scene and one film size (a new one for others). In
@@ -679,33 +735,13 @@ def frame_function(mi):
     traced, as mi.render does."""
     import drjit as dr
 
-    def traced(scene, seed):
+    def traced(scene: Any, seed: int) -> Any:  # an mi.Scene; an mi.TensorXf
         return mi.render(scene, spp=1, seed=seed)
 
-    if not dr.is_jit_v(mi.Float):
-        return traced
-    frozen = dr.freeze(traced)
-
-    def frame(scene, seed):
-        if frame.frozen is None:
-            return traced(scene, seed)
-        try:
-            return frozen(scene, dr.opaque(mi.UInt32, seed))
-        except RuntimeError as e:
-            why = str(e.__cause__ or '')
-            if 'validate()' not in why:
-                raise
-            frame.frozen = None
-            mi.Log(mi.LogLevel.Warn, 'fakefur view: frames are traced, not frozen (slower):'
-                   ' a plugin that the scene does not hold is alive in this process, and '
-                   'Dr.Jit cannot freeze a render that reaches it')
-            return traced(scene, seed)
-
-    frame.frozen = frozen  # None once it fell back; its n_recordings, for the tests
-    return frame
+    return Frames(mi, traced, dr.freeze(traced) if dr.is_jit_v(mi.Float) else None)
 
 
-def _rotate(v, axis, angle):
+def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     """``v`` turned by ``angle`` about the unit ``axis`` (Rodrigues)."""
     axis = np.asarray(axis, np.float64) / np.linalg.norm(axis)
     c, s = math.cos(angle), math.sin(angle)

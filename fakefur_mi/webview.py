@@ -15,6 +15,8 @@ through a host name other than the loopback's while bound to it, is refused.
 Saving writes only under the output folder, with names made from the scene's.
 """
 
+from __future__ import annotations
+
 import asyncio
 import contextlib
 import hmac
@@ -28,10 +30,15 @@ import threading
 import time
 import traceback
 from collections import deque
+from typing import Any, Callable, Optional, TYPE_CHECKING
 
 from .images import ImageError, tonemap
 from .scene import SceneError, root_cause
-from .viewer import ViewError
+from .viewer import View, ViewError
+
+if TYPE_CHECKING:  # annotations only: aiohttp is the [view] extra, imported where used
+    import numpy as np
+    from aiohttp import web
 
 MAX_MESSAGE = 64 * 1024          # bytes a message from the page may have
 SHUTDOWN_S = 2.0                 # seconds open connections get when the viewer stops
@@ -39,7 +46,7 @@ JPEG_QUALITY = 90
 LOOPBACK_NAMES = ('localhost', '127.0.0.1', '::1', '[::1]')
 
 
-def is_loopback(host):
+def is_loopback(host: str) -> bool:
     if host in LOOPBACK_NAMES:
         return True
     try:
@@ -48,7 +55,7 @@ def is_loopback(host):
         return False
 
 
-def encode_jpeg(rgb8):
+def encode_jpeg(rgb8: np.ndarray) -> bytes:
     from PIL import Image
     buf = io.BytesIO()
     Image.fromarray(rgb8).save(buf, format='JPEG', quality=JPEG_QUALITY)
@@ -56,11 +63,12 @@ def encode_jpeg(rgb8):
 
 
 class Frame:
-    def __init__(self, ident, jpeg, spp, target, size, render_ms, seqs):
+    def __init__(self, ident: int, jpeg: bytes, spp: int, target: int, size: tuple[int, int],
+                 render_ms: float, seqs: dict[str, int]) -> None:
         self.id, self.jpeg, self.spp, self.target = ident, jpeg, spp, target
         self.size, self.render_ms, self.seqs = size, render_ms, seqs
 
-    def message(self, client_id):
+    def message(self, client_id: str) -> bytes:
         header = json.dumps({'id': self.id, 'spp': self.spp, 'target': self.target,
                              'width': self.size[0], 'height': self.size[1],
                              'render_ms': round(self.render_ms, 2),
@@ -71,10 +79,10 @@ class Frame:
 class Client:
     """One page's socket: what it has been sent and what waits to be sent."""
 
-    def __init__(self, ident, ws):
+    def __init__(self, ident: str, ws: web.WebSocketResponse) -> None:
         self.id, self.ws = ident, ws
         self.wake = asyncio.Event()
-        self.outbox = deque()
+        self.outbox: deque[str] = deque()
         self.acked = True
         self.sent = -1
         self.applied = 0   # the last message seq the render thread has applied
@@ -83,39 +91,42 @@ class Client:
 class ViewServer:
     """Serve ``view`` at http://HOST:PORT/?token=...; :meth:`run` until stopped."""
 
-    def __init__(self, view, out_dir, host='127.0.0.1', port=0, log=None):
+    def __init__(self, view: View, out_dir: str, host: str = '127.0.0.1', port: int = 0,
+                 log: Optional[Callable[[str], None]] = None) -> None:
         self.view, self.out_dir, self.host, self.port = view, out_dir, host, port
         self.token = secrets.token_urlsafe(18)
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
-        self.inbox = deque()
+        self.inbox: deque[tuple[Client, dict[str, Any]]] = deque()
         self.wake = threading.Event()
         self.halt = threading.Event()
-        self.clients = {}
-        self.latest = None
+        self.clients: dict[str, Client] = {}
+        self.latest: Optional[Frame] = None
         self.specs = view.specs()
-        self.loop = None
-        self.stopping = None
-        self.url = None
+        self.loop: Optional[asyncio.AbstractEventLoop] = None
+        self.stopping: Optional[asyncio.Event] = None
+        self.url: Optional[str] = None
 
     # -- the render thread ------------------------------------------------------
 
-    def _post(self, client, message):
+    def _post(self, client: Optional[Client], message: dict[str, Any]) -> None:
         """From the render thread: queue a JSON message for one client (None: all)."""
-        def put():
+        def put() -> None:
             for c in ([client] if client is not None else list(self.clients.values())):
                 if c.id in self.clients:
                     c.outbox.append(json.dumps(message))
                     c.wake.set()
+        assert self.loop is not None  # serving
         self.loop.call_soon_threadsafe(put)
 
-    def _publish(self, frame):
-        def put():
+    def _publish(self, frame: Frame) -> None:
+        def put() -> None:
             self.latest = frame
             for c in self.clients.values():
                 c.wake.set()
+        assert self.loop is not None  # serving
         self.loop.call_soon_threadsafe(put)
 
-    def _handle(self, client, msg):
+    def _handle(self, client: Client, msg: dict[str, Any]) -> None:
         view = self.view
         kind = msg['type']
         if kind == 'set':
@@ -132,7 +143,7 @@ class ViewServer:
             self._post(client, {'type': 'saved', 'files': paths})
             self.log('fakefur view: saved ' + ', '.join(paths))
 
-    def _render_loop(self):
+    def _render_loop(self) -> None:
         frame_id = 0
         while not self.halt.is_set():
             self.wake.clear()
@@ -171,7 +182,7 @@ class ViewServer:
 
     # -- the web side ----------------------------------------------------------
 
-    def _allowed(self, request):
+    def _allowed(self, request: web.Request) -> Optional[str]:
         """None if the request may be served, else why not (HTTP 403)."""
         token = request.query.get('token', '')
         if not hmac.compare_digest(token.encode(), self.token.encode()):
@@ -185,7 +196,7 @@ class ViewServer:
             return f'requests from "{origin}" are refused'
         return None
 
-    async def _page(self, request):
+    async def _page(self, request: web.Request) -> web.Response:
         from aiohttp import web
         problem = self._allowed(request)
         if problem:
@@ -200,7 +211,7 @@ class ViewServer:
             'Content-Security-Policy': csp, 'Cache-Control': 'no-store',
             'Referrer-Policy': 'no-referrer', 'X-Content-Type-Options': 'nosniff'})
 
-    def _parse(self, text):
+    def _parse(self, text: str) -> dict[str, Any]:
         """A message from the page, checked for shape (values are checked by the view)."""
         try:
             msg = json.loads(text, parse_constant=lambda c: float(c))
@@ -215,7 +226,7 @@ class ViewServer:
         if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
             raise ViewError(f'"seq" must be a whole number >= 0, got {seq!r}')
         if kind == 'set':
-            self.view.check(msg.get('values'))  # refused here, before it is queued
+            self.view.check(msg.get('values', {}))  # refused here, before it is queued
         if kind == 'camera':
             for name in ('orbit', 'pan'):
                 v = msg.get(name, [0, 0])
@@ -223,7 +234,7 @@ class ViewServer:
                     raise ViewError(f'"{name}" must be two numbers (pixels), got {v!r}')
         return msg
 
-    async def _socket(self, request):
+    async def _socket(self, request: web.Request) -> web.StreamResponse:
         from aiohttp import WSMsgType, web
         problem = self._allowed(request)
         if problem:
@@ -262,7 +273,7 @@ class ViewServer:
             sender.cancel()
         return ws
 
-    async def _sender(self, client):
+    async def _sender(self, client: Client) -> None:
         ws = client.ws
         try:
             while not ws.closed:
@@ -277,22 +288,22 @@ class ViewServer:
         except (ConnectionError, RuntimeError):
             pass
 
-    def _app(self):
+    def _app(self) -> web.Application:
         from aiohttp import web
         app = web.Application(client_max_size=MAX_MESSAGE)
         app.router.add_get('/', self._page)
         app.router.add_get('/ws', self._socket)
         return app
 
-    async def serve(self, ready=None):
+    async def serve(self, ready: Optional[Callable[[str], None]] = None) -> None:
         """Serve until :meth:`stop` (or SIGINT / SIGTERM where the loop has them)."""
         import signal
         from aiohttp import web
-        self.loop = asyncio.get_running_loop()
-        self.stopping = asyncio.Event()
+        self.loop = loop = asyncio.get_running_loop()
+        self.stopping = stopping = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
-                self.loop.add_signal_handler(sig, self.stopping.set)
+                loop.add_signal_handler(sig, stopping.set)
             except (NotImplementedError, RuntimeError, ValueError):
                 pass  # not the main thread: stop() ends it
         runner = web.AppRunner(self._app(), access_log=None, handle_signals=False,
@@ -307,14 +318,14 @@ class ViewServer:
                             f'{e.strerror or e}') from None
         port = runner.addresses[0][1]
         shown = f'[{self.host}]' if ':' in self.host else self.host
-        self.url = f'http://{shown}:{port}/?token={self.token}'
+        self.url = url = f'http://{shown}:{port}/?token={self.token}'
         thread = threading.Thread(target=self._render_loop, name='fakefur-render',
                                   daemon=True)
         thread.start()
         if ready is not None:
-            ready(self.url)
+            ready(url)
         try:
-            await self.stopping.wait()
+            await stopping.wait()
         finally:
             # promptly, whatever the browsers do: an open page's socket is closed, and
             # connections still open after SHUTDOWN_S are dropped
@@ -324,9 +335,9 @@ class ViewServer:
                 with contextlib.suppress(asyncio.TimeoutError, ConnectionError, RuntimeError):
                     await asyncio.wait_for(c.ws.close(), SHUTDOWN_S)
             await runner.cleanup()
-            await self.loop.run_in_executor(None, thread.join, 10.0)
+            await loop.run_in_executor(None, thread.join, 10.0)
 
-    def stop(self):
+    def stop(self) -> None:
         """Stop serving (from any thread)."""
         if self.loop is not None and self.stopping is not None:
             self.loop.call_soon_threadsafe(self.stopping.set)

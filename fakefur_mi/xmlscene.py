@@ -7,11 +7,15 @@ XML scene that ``fakefur render`` loads. Values are written so that Mitsuba read
 back the same single-precision numbers (:func:`number`).
 """
 
+from __future__ import annotations
+
 import os
 import re
 import xml.etree.ElementTree as ET
+from typing import Any, Mapping, Optional, Union
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 # the elements that are Mitsuba objects (an XML tag per plugin kind)
 OBJECT_TAGS = ('integrator', 'sensor', 'film', 'sampler', 'rfilter', 'shape', 'bsdf',
@@ -22,7 +26,7 @@ class XMLSceneError(ValueError):
     """A scene cannot be turned into, or edited as, an XML tree."""
 
 
-def parse(path):
+def parse(path: str) -> ET.ElementTree[ET.Element]:
     """The element tree of an XML file, its comments kept."""
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
     try:
@@ -31,7 +35,7 @@ def parse(path):
         raise XMLSceneError(f'"{path}" is not well-formed XML: {e}') from None
 
 
-def head_of(path, root_tag='scene'):
+def head_of(path: str, root_tag: str = 'scene') -> str:
     """What stands before the root element of an XML file (its declaration, a header
     comment), to write back as it was."""
     text = open(path, encoding='utf-8').read()
@@ -39,11 +43,11 @@ def head_of(path, root_tag='scene'):
     return text[:i] if i >= 0 else ''
 
 
-def to_text(root, head='<?xml version="1.0" encoding="utf-8"?>\n'):
+def to_text(root: ET.Element, head: str = '<?xml version="1.0" encoding="utf-8"?>\n') -> str:
     return head + ET.tostring(root, encoding='unicode').replace(' />', '/>') + '\n'
 
 
-def replace(parent, old, new):
+def replace(parent: ET.Element, old: ET.Element, new: ET.Element) -> None:
     """Put ``new`` where ``old`` was, with its indentation (tail)."""
     index = list(parent).index(old)
     new.tail = old.tail
@@ -53,11 +57,11 @@ def replace(parent, old, new):
     _indent_inside_at(new, ws)
 
 
-def name_objects(root):
+def name_objects(root: ET.Element) -> None:
     """An id on every top-level object of a scene's tree that has none (``shape0``, ...),
     so that the loaded objects' ids (and traverse's keys) name the tree's elements."""
     taken = {e.get('id') for e in root.iter() if e.get('id')}
-    counts = {}
+    counts: dict[str, int] = {}
     for el in root:
         if el.tag in OBJECT_TAGS and not el.get('id'):
             while True:
@@ -69,7 +73,7 @@ def name_objects(root):
             taken.add(ident)
 
 
-def write_defines(root, defines):
+def write_defines(root: ET.Element, defines: Mapping[str, str]) -> None:
     """``defines`` (name -> value, as -D gives them) as the scene's own <default>s, a new
     one where the scene has none, so that the scene renders the same without them."""
     for name, value in defines.items():
@@ -80,13 +84,13 @@ def write_defines(root, defines):
         el.set('value', str(value))
 
 
-def insert_first(parent, el):
+def insert_first(parent: ET.Element, el: ET.Element) -> None:
     """Insert ``el`` as the first child of ``parent``, indented as the first one was."""
     el.tail = parent.text if parent.text and not parent.text.strip() else '\n'
     parent.insert(0, el)
 
 
-def append(parent, el):
+def append(parent: ET.Element, el: ET.Element) -> None:
     """Add ``el`` as the last child of ``parent``, indented as its other children."""
     kids = list(parent)
     if kids:
@@ -100,7 +104,7 @@ def append(parent, el):
     _indent_inside_at(el, (kids[-2].tail if len(kids) > 1 else parent.text) or '\n')
 
 
-def _indent_inside_at(el, before):
+def _indent_inside_at(el: ET.Element, before: str) -> None:
     """Indent a new element's children one step in from its own indentation, the
     whitespace ``before`` it."""
     if len(el) and el.text is None:
@@ -108,26 +112,26 @@ def _indent_inside_at(el, before):
         ET.indent(el, space='    ', level=len(ws) // 4)
 
 
-def rebase_paths(root, base, out_dir=None):
+def rebase_paths(root: ET.Element, base: str, out_dir: Optional[str] = None) -> None:
     """Make the relative file names of a scene found from ``base`` (its folder) valid
     from ``out_dir`` (relative to it), or absolute where ``out_dir`` is None."""
-    def moved(p):
+    def moved(p: str) -> str:
         if os.path.isabs(p) or p.startswith('$'):
             return p
         full = os.path.normpath(os.path.join(base, p))
         return full if out_dir is None else os.path.relpath(full, out_dir)
     for s in root.iter('string'):
-        if s.get('name') == 'filename' and s.get('value'):
-            s.set('value', moved(s.get('value')))
+        if s.get('name') == 'filename' and (value := s.get('value')):
+            s.set('value', moved(value))
     for inc in root.iter('include'):
-        if inc.get('filename'):
-            inc.set('filename', moved(inc.get('filename')))
+        if filename := inc.get('filename'):
+            inc.set('filename', moved(filename))
     for p in root.iter('path'):
-        if p.get('value'):
-            p.set('value', moved(p.get('value')))
+        if value := p.get('value'):
+            p.set('value', moved(value))
 
 
-def number(x):
+def number(x: Union[float, np.floating]) -> str:
     """A float as the shortest text that reads back as the same single-precision value
     (Mitsuba parses a double and rounds it to float)."""
     x = np.float32(x)
@@ -136,11 +140,11 @@ def number(x):
     return np.format_float_scientific(x, unique=True, precision=None, trim='-')
 
 
-def numbers(values):
+def numbers(values: ArrayLike) -> str:
     return ', '.join(number(v) for v in np.asarray(values, np.float64).ravel())
 
 
-def matrix_element(name, matrix):
+def matrix_element(name: str, matrix: ArrayLike) -> ET.Element:
     """``<transform name=...><matrix value="16 numbers"/></transform>``."""
     t = ET.Element('transform', name=name)
     ET.SubElement(t, 'matrix', value=' '.join(number(v) for v in
@@ -150,7 +154,7 @@ def matrix_element(name, matrix):
 
 # -- dict scenes -> trees ----------------------------------------------------------
 
-def _object_tag(plugin):
+def _object_tag(plugin: str) -> str:
     import mitsuba as mi
     kind = str(mi.PluginManager.instance().plugin_type(plugin)).rsplit('.', 1)[-1]
     tags = {'Shape': 'shape', 'BSDF': 'bsdf', 'Emitter': 'emitter', 'Sensor': 'sensor',
@@ -167,7 +171,7 @@ def _object_tag(plugin):
     raise XMLSceneError(f'cannot write a "{plugin}" object as XML (unknown plugin kind)')
 
 
-def _value_element(name, value):
+def _value_element(name: str, value: Any) -> ET.Element:
     import mitsuba as mi
     if isinstance(value, dict):
         kind = value.get('type')
@@ -197,7 +201,8 @@ def _value_element(name, value):
     raise XMLSceneError(f'cannot write "{name}" = {value!r} as XML')
 
 
-def _object_element(name, spec, ident=None):
+def _object_element(name: Optional[str], spec: Mapping[str, Any],
+                    ident: Optional[str] = None) -> ET.Element:
     el = ET.Element(_object_tag(spec['type']), type=spec['type'])
     if ident is not None:
         el.set('id', ident)
@@ -213,11 +218,11 @@ def _object_element(name, spec, ident=None):
     return el
 
 
-def indent(root):
+def indent(root: ET.Element) -> None:
     ET.indent(root, space='    ')
 
 
-def dict_to_tree(scene):
+def dict_to_tree(scene: Mapping[str, Any]) -> ET.Element:
     """The XML tree of a dict scene (``mi.load_dict``'s format): top-level keys become
     ids, as load_dict makes them."""
     if scene.get('type') != 'scene':
@@ -235,11 +240,11 @@ def dict_to_tree(scene):
 
 # -- finding what a traverse key names ---------------------------------------------
 
-def by_id(root, ident):
+def by_id(root: ET.Element, ident: Optional[str]) -> Optional[ET.Element]:
     return next((e for e in root.iter() if e.get('id') == ident), None)
 
 
-def child_object(root, el, name):
+def child_object(root: ET.Element, el: ET.Element, name: str) -> Optional[ET.Element]:
     """The object child of ``el`` that traverse calls ``name`` (a ``<ref>`` followed)."""
     kids = [k for k in el if isinstance(k.tag, str)]
     hit = next((k for k in kids if k.get('name') == name and
@@ -247,14 +252,15 @@ def child_object(root, el, name):
     if hit is None:
         hit = next((k for k in kids if k.tag == name), None)
     if hit is None:  # a <ref id=".."/> to an object of that kind
-        hit = next((k for k in kids if k.tag == 'ref' and by_id(root, k.get('id')) is not None
-                    and by_id(root, k.get('id')).tag == name), None)
+        hit = next((k for k in kids if k.tag == 'ref'
+                    and (target := by_id(root, k.get('id'))) is not None
+                    and target.tag == name), None)
     if hit is not None and hit.tag == 'ref':
         hit = by_id(root, hit.get('id'))
     return hit
 
 
-def object_at(root, path):
+def object_at(root: ET.Element, path: str) -> Optional[ET.Element]:
     """The element of the object that a traverse key's leading part names
     (``dog.bsdf`` -> the ``<bsdf>`` of the shape with id ``dog``), or None."""
     parts = path.split('.')
@@ -266,11 +272,11 @@ def object_at(root, path):
     return el
 
 
-def property_of(el, name):
+def property_of(el: ET.Element, name: Optional[str]) -> Optional[ET.Element]:
     return next((k for k in el if isinstance(k.tag, str) and k.get('name') == name), None)
 
 
-def set_property(root, el, new):
+def set_property(root: ET.Element, el: ET.Element, new: ET.Element) -> None:
     """Replace (or add) the property of ``el`` that ``new`` names. Where the old value
     reads a ``<default>`` (``value="$x"``) of the same kind, the default takes the new
     value instead, so that ``-D x=...`` keeps working on the written scene."""
@@ -280,7 +286,7 @@ def set_property(root, el, new):
         default = next((d for d in root.iter('default') if m and d.get('name') == m.group(1)),
                        None)
         if default is not None:
-            default.set('value', new.get('value'))
+            default.set('value', new.get('value') or '')
             return
     if old is not None:
         replace(el, old, new)
@@ -288,7 +294,7 @@ def set_property(root, el, new):
         append(el, new)
 
 
-def remove_property(el, name):
+def remove_property(el: ET.Element, name: str) -> None:
     old = property_of(el, name)
     if old is not None:
         el.remove(old)

@@ -1,16 +1,16 @@
 """A crowd of Dachshunds on a field, each with a coat of its own, under one fakefur coat.
 
 ``fakefur render scenes/crowd.py -D count=16`` (1 to 101, default 101). The dogs stand
-one to a cell of a grid (fakefur_mi.crowd.layout), each at a yaw of its own, placed as
+one to a cell of a grid (fakefur_mi.plugins.fakefur_herd.layout), each at a yaw of its own, placed as
 ``instance``s of one mesh; the coat's colour, skin, density and hair direction are
 ``fakefur_herd`` textures that read the dog and its pattern from the point's position
-(fakefur_mi/crowd.py). ``-D layer=true`` gives every dog its own mesh and the fur layer.
+(fakefur_mi/plugins/fakefur_herd.py). ``-D layer=true`` gives every dog its own mesh and the fur layer.
 scenes/crowd.xml is this scene at 101 dogs (scenes/make_crowd.py writes it).
 """
 
 import math
 
-from fakefur_mi import crowd
+from fakefur_mi.plugins import fakefur_herd as crowd
 from fakefur_mi.scenes.dachshund import FLOOR_Y, HYBRID_COAT, MESH
 
 ELEVATION = 35.0   # degrees the camera looks down on the field

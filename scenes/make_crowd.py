@@ -13,7 +13,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 HEAD = '''<?xml version="1.0" encoding="utf-8"?>
 <!--  A crowd of 101 Dachshunds on a field, each with a coat of its own, under one
       fakefur coat whose colour, skin, density and hair direction are fakefur_herd
-      textures (fakefur_mi/crowd.py). Written by scenes/make_crowd.py from crowd.py,
+      textures (fakefur_mi/plugins/fakefur_herd.py). Written by scenes/make_crowd.py from crowd.py,
       which takes -D count=1..101 (this file is the 101; its textures' "count" and the
       instances go together). -->
 '''

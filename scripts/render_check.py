@@ -143,6 +143,10 @@ def main(argv=None):
                 print(f'{name:18s} {variant:18s} skipped (not on this machine)')
                 continue
             ref = os.path.join(folder, f'{name}_{variant}.npy')
+            if args.compare and not os.path.isfile(ref):
+                print(f'{name:18s} {variant:18s} FAILED: no saved image {ref} to compare with')
+                status = 1
+                continue
             out = ref if args.save else os.path.join(tempfile.mkdtemp(), 'img.npy')
             run = subprocess.run([sys.executable, __file__, '--child', name, variant, out],
                                  capture_output=True, text=True)

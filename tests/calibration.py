@@ -127,7 +127,7 @@ def render(mi, path, values, spp, seed, extra=None):
 
 
 def relative_l2(img, target):
-    from fakefur_mi.fit import REL_EPS
+    from fakefur_mi.fit.problem import REL_EPS
     return float(np.mean((img - target) ** 2 / (target ** 2 + REL_EPS)))
 
 
@@ -140,12 +140,13 @@ def calibrate_one(mi, path, truth, seed, iters=80, spp=16, target_spp=256, check
     seconds; with ``check_spp``, the converged loss against the target of the fitted
     and of the true coat, and the target's own noise (its loss against a second target
     rendered with another seed)."""
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     target = render(mi, path, truth, target_spp, seed, extra)
     t0 = time.perf_counter()
-    r = fit(path, target, list(PARAMS), iters=iters, spp=spp, seed=seed,
-            defines=defines_of(START, extra), progress=False, report=True,
-            global_search=global_search)
+    r = fit(path, target, list(PARAMS),
+            FitOptions(iters=iters, spp=spp, seed=seed, progress=False, report=True,
+                       global_search=global_search),
+            defines=defines_of(START, extra))
     wall = time.perf_counter() - t0
     rep = r.after
     rows = {}
@@ -175,9 +176,9 @@ def calibrate_one(mi, path, truth, seed, iters=80, spp=16, target_spp=256, check
 
 def on_the_clip(truth, kd=0.5):
     """Whether the true coat's hair albedo kd C_h + ks (the scenes' kd, white highlight)
-    reaches the model's clip in a channel (fit.ALBEDO_MARGIN), where the image barely
+    reaches the model's clip in a channel (fakefur_mi.fit.report.ALBEDO_MARGIN), where the image barely
     depends on that channel's colour and the report gives no interval."""
-    from fakefur_mi.fit import ALBEDO_MARGIN
+    from fakefur_mi.fit.report import ALBEDO_MARGIN
     return bool(max(truth['hair_color']) * kd + truth['ks'] >= 1.0 - ALBEDO_MARGIN)
 
 

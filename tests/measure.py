@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from fakefur_mi.layer import own_key
+from fakefur_mi.shells import own_key
 from fakefur_mi.strands import FAR
 
 

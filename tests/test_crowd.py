@@ -1,4 +1,4 @@
-"""The crowd (fakefur_mi/crowd.py, scenes/crowd.py): one coat for many dogs, each with a
+"""The crowd (fakefur_mi/plugins/fakefur_herd.py, scenes/crowd.py): one coat for many dogs, each with a
 coat of its own through ``fakefur_herd`` textures."""
 
 import importlib.util
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import ALL, set_variant_or_skip
-from fakefur_mi import crowd
+from fakefur_mi.plugins import fakefur_herd as crowd
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, 'scenes')

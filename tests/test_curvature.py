@@ -11,7 +11,7 @@ import pytest
 
 import fakefur_numpy as F
 import measure
-from fakefur_mi.curvature import NO_FACE, face_neighbours, mesh_arrays
+from fakefur_mi.mesh import NO_FACE, face_neighbours, mesh_arrays
 from helpers import point_interaction
 
 COAT = dict(density=41700.0, length=0.25, radius_base=1e-4, radius_tip=5e-5)

@@ -24,11 +24,12 @@ def render_target(mi, defines, spp=512, res=64):
 def test_recovers_known_parameters(variant_llvm_ad_rgb):
     """From wrong hair colour, density and exponent back to the true ones."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     target = render_target(mi, {})
     t0 = time.perf_counter()
-    r = fit(SCENE, target, ['hair_color', 'density', 'exponent'], iters=150, spp=4,
-            lr=0.04, defines=dict(START, res='64'), progress=False)
+    r = fit(SCENE, target, ['hair_color', 'density', 'exponent'],
+            FitOptions(iters=150, spp=4, lr=0.04, progress=False),
+            defines=dict(START, res='64'))
     seconds = time.perf_counter() - t0
     got = {name: np.asarray(r.values[key]).ravel() for name, key in r.keys}
     print(f'recovered in {len(r.losses)} iterations, {seconds:.1f} s: {got}')
@@ -38,7 +39,7 @@ def test_recovers_known_parameters(variant_llvm_ad_rgb):
     # converged to the noise floor: the last losses are those of the true parameters
     # (each iteration's loss comes from the half of its samples that the gradient's
     # render does not use: 2 of the 4 spp)
-    from fakefur_mi.fit import loss_fn
+    from fakefur_mi.fit.problem import loss_fn
     from fakefur_mi.scene import load_scene
     truth = load_scene(SCENE, {'res': '64'})
     floor = np.mean([float(np.array(loss_fn(mi.render(truth, spp=2, seed=500 + k),
@@ -58,7 +59,7 @@ def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path, capfd):
     the fit says once that its steps are traced."""
     import mitsuba as mi
     from fakefur_mi.images import write_exr
-    from fakefur_mi.fit import fit, fitted_xml
+    from fakefur_mi.fit import FitOptions, fit, fitted_xml
     truth = np.zeros((2, 2, 3), np.float32)
     truth[0, :] = (0.7, 0.3, 0.1)  # rows: the upper and the lower half of the sphere
     truth[1, :] = (0.2, 0.3, 0.6)
@@ -77,8 +78,8 @@ def test_fits_a_bitmap_hair_colour(variant_llvm_ad_rgb, tmp_path, capfd):
                                 spp=256, seed=5))[..., :3]
     defines = {'map': str(tmp_path / 'start.exr'), 'res': '48', 'density': '20'}
     capfd.readouterr()
-    r = fit(scene_path, target, ['hair_color'], iters=60, spp=4, lr=0.05, defines=defines,
-            progress=False)
+    r = fit(scene_path, target, ['hair_color'],
+            FitOptions(iters=60, spp=4, lr=0.05, progress=False), defines=defines)
     log = capfd.readouterr()
     assert (log.out + log.err).count('steps are traced, not frozen') == 1, log
     (name, key), = r.keys
@@ -236,13 +237,13 @@ def test_recovers_on_a_scene_it_was_not_tuned_on(variant_llvm_ad_rgb, other_scen
     2026-12-24). The blue coat (p = 60) has a flat valley along that trade-off: the
     report must say how far."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     target = other_target(mi, other_scene, truth, light)
     defines = {k: vec(v) if isinstance(v, tuple) else str(v) for k, v in start.items()}
     defines['light'] = vec([-c for c in light])
     t0 = time.perf_counter()
-    r = fit(other_scene, target, ['hair_color', 'ks', 'exponent'], iters=300, spp=4,
-            defines=defines, progress=False, report=True)
+    r = fit(other_scene, target, ['hair_color', 'ks', 'exponent'],
+            FitOptions(iters=300, spp=4, progress=False, report=True), defines=defines)
     got = {name: np.asarray(r.values[key]).ravel() for name, key in r.keys}
     print(f'{truth}: {got} in {time.perf_counter() - t0:.1f} s, {len(r.losses)} '
           f'iterations; after: {r.after.lines()}')
@@ -258,13 +259,13 @@ def test_recovers_on_a_scene_it_was_not_tuned_on(variant_llvm_ad_rgb, other_scen
 
 def test_recovers_kd_with_the_colour_known(variant_llvm_ad_rgb, other_scene):
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     truth = dict(hair_color=(0.6, 0.5, 0.3), kd=0.35, ks=0.5, exponent=40.0)
     target = other_target(mi, other_scene, truth, (-1, 1, -0.8))
     defines = {'hair_color': vec(truth['hair_color']), 'kd': '0.9', 'ks': '0.167',
                'exponent': '120', 'light': '1, -1, 0.8'}
-    r = fit(other_scene, target, ['kd', 'ks', 'exponent'], iters=300, spp=4,
-            defines=defines, progress=False)
+    r = fit(other_scene, target, ['kd', 'ks', 'exponent'],
+            FitOptions(iters=300, spp=4, progress=False), defines=defines)
     got = {name: float(np.asarray(r.values[key]).ravel()[0]) for name, key in r.keys}
     print(got)
     assert abs(got['kd'] / truth['kd'] - 1) < 0.15 and abs(got['ks'] / truth['ks'] - 1) < 0.15
@@ -274,11 +275,12 @@ def test_recovers_kd_with_the_colour_known(variant_llvm_ad_rgb, other_scene):
 def test_warns_when_parameters_trade_off(variant_llvm_ad_rgb, other_scene):
     """kd and the hair colour enter the image only as their product: the report says so."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     target = other_target(mi, other_scene, dict(hair_color=(0.6, 0.5, 0.3), kd=0.35),
                           (-1, 1, -0.8))
-    r = fit(other_scene, target, ['hair_color', 'kd'], iters=40, spp=4,
-            defines={'light': '1, -1, 0.8'}, progress=False, report=True)
+    r = fit(other_scene, target, ['hair_color', 'kd'],
+            FitOptions(iters=40, spp=4, progress=False, report=True),
+            defines={'light': '1, -1, 0.8'})
     assert [set(names) for names, _ in r.after.trade_offs] == [{'hair_color', 'kd'}]
     assert 'kd' in r.after.weak
     assert any('"hair_color" and "kd" trade off' in w for w in r.after.warnings())
@@ -289,19 +291,21 @@ def test_more_views_pin_down_a_weak_exponent(variant_llvm_ad_rgb, other_scene):
     report says so; a second light pins it down: within 20 %, and an interval at least
     three times narrower."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     truth = dict(hair_color=(0.5, 0.5, 0.3), ks=0.5, exponent=12.0)
     lights = [(0.2, 1, 0.5), (1, 0.5, -1)]
     targets = [other_target(mi, other_scene, truth, l) for l in lights]
     views = [{'light': vec([-c for c in l])} for l in lights]
     start = {'hair_color': '0.167, 0.167, 0.1', 'ks': '0.167', 'exponent': '36'}
-    one = fit(other_scene, targets[:1], ['hair_color', 'ks', 'exponent'], iters=150, spp=4,
-              defines=start, views=views[:1], progress=False, report=True)
+    one = fit(other_scene, targets[:1], ['hair_color', 'ks', 'exponent'],
+              FitOptions(iters=150, spp=4, progress=False, report=True), defines=start,
+              views=views[:1])
     assert 'exponent' in one.after.weak
     assert any('"exponent" is weakly constrained' in w or '"exponent" is not determined' in w
                for w in one.after.warnings())
-    two = fit(other_scene, targets, ['hair_color', 'ks', 'exponent'], iters=150, spp=4,
-              defines=start, views=views, progress=False, report=True)
+    two = fit(other_scene, targets, ['hair_color', 'ks', 'exponent'],
+              FitOptions(iters=150, spp=4, progress=False, report=True), defines=start,
+              views=views)
     got = float(np.asarray(two.values['ball.bsdf.exponent.value']).ravel()[0])
     print(f'one view: {one.after.lines()}; two views: exponent {got:.2f}, '
           f'{two.after.lines()}')
@@ -314,12 +318,12 @@ def test_fitted_xml_keeps_the_scene(variant_llvm_ad_rgb, other_scene, tmp_path):
     """The fitted scene is the original with values changed: comments, layout and the
     <default>s it fitted (updated, still usable with -D)."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit, fitted_xml
+    from fakefur_mi.fit import FitOptions, fit, fitted_xml
     from fakefur_mi.scene import load_scene
     target = other_target(mi, other_scene, dict(ks=0.7), (-1, 1, -0.8), spp=64)
     defines = {'ks': '0.4', 'light': '1, -1, 0.8', 'res': '64'}
-    r = fit(other_scene, target, ['ks', 'specular_color'], iters=10, spp=2, defines=defines,
-            progress=False)
+    r = fit(other_scene, target, ['ks', 'specular_color'],
+            FitOptions(iters=10, spp=2, progress=False), defines=defines)
     out = tmp_path / 'fitted.xml'
     fitted_xml(r, str(out), defines)
     import difflib
@@ -388,11 +392,11 @@ def test_a_frozen_step_equals_a_traced_one(variant_llvm_ad_rgb):
     chain rule of Latent.to_param); so are the report's forward-mode derivatives. Once
     recorded, further steps record nothing new."""
     import mitsuba as mi
-    from fakefur_mi.fit import _Problem
+    from fakefur_mi.fit.problem import Problem
     from fakefur_mi.scene import load_scene
     target = render_target(mi, {}, spp=64, res=16)
     names = ['hair_color', 'density', 'exponent']
-    frozen, traced = (_Problem([load_scene(SCENE, dict(START, res='16'))], [target], names)
+    frozen, traced = (Problem([load_scene(SCENE, dict(START, res='16'))], [target], names)
                       for _ in range(2))
     traced.traced = True
     rng = np.random.default_rng(3)
@@ -446,16 +450,18 @@ def test_a_fit_still_moving_goes_on_past_its_iterations(variant_llvm_ad_rgb):
     EXTEND_MAX x iters more (issue 41, item 3)."""
     import mitsuba as mi
     from fakefur_mi import fit as F
+    from fakefur_mi.fit import loop, polish
     target = render_target(mi, {}, spp=128, res=32)
-    r = F.fit(SCENE, target, ['hair_color', 'density', 'exponent'], iters=20, spp=4,
-              lr=0.01, defines=dict(START, res='32'), progress=False, report=True,
-              global_search=False)
+    r = F.fit(SCENE, target, ['hair_color', 'density', 'exponent'],
+              F.FitOptions(iters=20, spp=4, lr=0.01, progress=False, report=True,
+                           global_search=False),
+              defines=dict(START, res='32'))
     print(len(r.losses), r.extended, r.rounds, r.polished.moved, r.after.lines())
     assert r.extended > 0 and len(r.losses) == 20 + r.extended
-    assert r.extended <= 20 * F.EXTEND_MAX
+    assert r.extended <= 20 * polish.EXTEND_MAX
     # it ends arrived, or at the ceiling with the intervals of what still moved widened
-    assert r.converged or r.extended + F.PLATEAU_WINDOW > 20 * F.EXTEND_MAX or \
-        r.rounds >= F.MAX_ROUNDS
+    assert r.converged or r.extended + loop.PLATEAU_WINDOW > 20 * polish.EXTEND_MAX or \
+        r.rounds >= polish.MAX_ROUNDS
 
 
 def test_an_interval_still_moving_is_widened_by_its_last_step():
@@ -479,33 +485,33 @@ def test_the_stopping_rule_tells_a_falling_loss_from_a_flat_one():
     """_plateau on synthetic losses: noise alone (the loss has stopped) is called a
     plateau at its one-sided 2-sigma rate (~97.7 %); a loss that still falls by 5
     standard errors of the two windows' difference per window almost never is."""
-    from fakefur_mi.fit import _plateau
+    from fakefur_mi.fit.loop import plateau
     rng = np.random.default_rng(3)
     w, trials = 12, 400
-    flat = [_plateau(list(1.0 + 0.05 * rng.standard_normal(2 * w)), w) for _ in range(trials)]
+    flat = [plateau(list(1.0 + 0.05 * rng.standard_normal(2 * w)), w) for _ in range(trials)]
     se = 0.05 * np.sqrt(2.0 / w)
     slope = 5 * se / w  # per iteration: 5 standard errors from one window to the next
-    falling = [_plateau(list(1.0 - slope * np.arange(2 * w) + 0.05 * rng.standard_normal(2 * w)),
+    falling = [plateau(list(1.0 - slope * np.arange(2 * w) + 0.05 * rng.standard_normal(2 * w)),
                         w) for _ in range(trials)]
     assert np.mean(flat) > 0.95, np.mean(flat)
     assert np.mean(falling) < 0.05, np.mean(falling)
-    assert not _plateau([1.0] * (2 * w - 1), w)  # too few losses to tell
+    assert not plateau([1.0] * (2 * w - 1), w)  # too few losses to tell
 
 
 def test_the_global_stage_spreads_its_starts_on_a_log_scale():
     from types import SimpleNamespace
-    from fakefur_mi.fit import GLOBAL_STARTS, GLOBAL_STEP, _log_grid
+    from fakefur_mi.fit.global_stage import GLOBAL_STARTS, GLOBAL_STEP, log_grid
     p = SimpleNamespace(kind='log', init=np.log(np.float32(20.0)), name='exponent')
     c = SimpleNamespace(kind='unit', init=np.float32(0.5), name='ks')
-    logs, grid = _log_grid(SimpleNamespace(latents=[c, p]))
+    logs, grid = log_grid(SimpleNamespace(latents=[c, p]))
     assert logs == [p]
     factors = sorted(np.exp(g[0]) for g in grid)
     assert np.allclose(factors, [GLOBAL_STEP ** k for k in range(-2, 3)])  # 20/9 .. 180
     d = SimpleNamespace(kind='log', init=np.float32(0.0), name='density')
-    logs, grid = _log_grid(SimpleNamespace(latents=[p, d]))
+    logs, grid = log_grid(SimpleNamespace(latents=[p, d]))
     assert len(grid) <= GLOBAL_STARTS and (0.0, 0.0) in grid  # the start is among them
     assert {np.sign(g[0]) for g in grid} == {-1.0, 0.0, 1.0}
-    assert _log_grid(SimpleNamespace(latents=[c]))[1] == []
+    assert log_grid(SimpleNamespace(latents=[c]))[1] == []
 
 
 def test_the_global_stage_reaches_a_highlight_from_its_wrong_side(variant_llvm_ad_rgb):
@@ -515,14 +521,15 @@ def test_the_global_stage_reaches_a_highlight_from_its_wrong_side(variant_llvm_a
     colour within its reported interval."""
     import mitsuba as mi
     import calibration as C
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     truth = {'hair_color': (0.15, 0.45, 0.3), 'ks': 0.3, 'exponent': 60.0}
     folder, paths = C.temporary_scenes()
     with folder:
         path = paths['ball']
         target = C.render(mi, path, truth, 256, 21)
-        r = fit(path, target, list(C.PARAMS), iters=80, spp=16, seed=21,
-                defines=C.defines_of(C.START), progress=False, report=True)
+        r = fit(path, target, list(C.PARAMS),
+                FitOptions(iters=80, spp=16, seed=21, progress=False, report=True),
+                defines=C.defines_of(C.START))
     got = {name: np.asarray(r.values[key]).ravel() for name, key in r.keys}
     print(got, r.after.lines(), [(s['start'], s['loss']) for s in r.stage.starts])
     assert r.stage is not None and len(r.stage.starts) == 5
@@ -566,10 +573,11 @@ def test_a_parameter_the_image_does_not_see_is_not_determined(variant_llvm_ad_rg
     """With ks = 0 the highlight's colour changes nothing: the report gives it no
     interval but says so (and the CLI's warning names it)."""
     import mitsuba as mi
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     target = other_target(mi, other_scene, dict(ks=0.0), (-1, 1, -0.8), spp=64)
-    r = fit(other_scene, target, ['hair_color', 'specular_color'], iters=20, spp=8,
-            defines={'ks': '0', 'light': '1, -1, 0.8'}, progress=False, report=True)
+    r = fit(other_scene, target, ['hair_color', 'specular_color'],
+            FitOptions(iters=20, spp=8, progress=False, report=True),
+            defines={'ks': '0', 'light': '1, -1, 0.8'})
     assert 'specular_color' in r.after.undetermined
     assert r.after.interval('specular_color', 1.0) is None
     assert all(f'hair_color[{c}]' not in r.after.undetermined for c in 'rgb')
@@ -582,7 +590,7 @@ def test_views_of_a_scene_with_an_unnamed_shape(variant_llvm_ad_rgb, tmp_path):
     address that differs between the views' loads; the fit matches them by position."""
     import mitsuba as mi
     import calibration as C
-    from fakefur_mi.fit import fit
+    from fakefur_mi.fit import FitOptions, fit
     folder, paths = C.temporary_scenes()
     with folder:
         path = paths['ball']
@@ -590,7 +598,8 @@ def test_views_of_a_scene_with_an_unnamed_shape(variant_llvm_ad_rgb, tmp_path):
                   {'width': '32', 'height': '32', 'light': '-1, 0.8, -0.7'})
         truth = dict(C.START, ks=0.3)
         targets = [C.render(mi, path, truth, 64, 3, extra) for extra in lights]
-        r = fit(path, targets, ['ks'], iters=30, spp=8, views=list(lights),
-                defines=C.defines_of(C.START), progress=False, global_search=False)
+        r = fit(path, targets, ['ks'],
+                FitOptions(iters=30, spp=8, progress=False, global_search=False),
+                views=list(lights), defines=C.defines_of(C.START))
     (name, key), = r.keys
     assert abs(float(np.asarray(r.values[key]).ravel()[0]) - 0.3) < 0.05

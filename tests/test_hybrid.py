@@ -50,7 +50,7 @@ def test_the_option_is_the_split_of_hybrid_scene(variant_llvm_ad_rgb, tmp_path):
     strands = [s for s in scene.shapes() if s.id() == 'ball_strands']
     assert len(strands) == 1 and strands[0].primitive_count() == len(kept)
     coat_ = next(s for s in scene.shapes() if s.id() == 'ball').bsdf()
-    assert coat_.split and 'FakeFurLOD' in str(coat_.texture('density'))
+    assert coat_.split and 'FakeFurHybrid' in str(coat_.texture('density'))
     a = np.array(mi.render(scene, spp=4, seed=1))
     b = np.array(mi.render(fakefur_mi.load_dict(by_hand), spp=4, seed=1))
     assert np.allclose(a, b, atol=1e-5)

@@ -1,4 +1,4 @@
-"""The fur layer past the skin (fakefur_mi.layer, the fakefur_shell BSDF).
+"""The fur layer past the skin (fakefur_mi.shells, the fakefur_shell BSDF).
 
 What it must do (issue "A fuzzy outline and close-ups"): leave the interior as the
 coat alone renders it, give rays that pass the skin the coverage that strands grown
@@ -19,10 +19,10 @@ import pytest
 
 import fakefur_mi
 import measure
-from fakefur_mi import layer
+from fakefur_mi import shells
 from fakefur_mi import strands as S
-from fakefur_mi.bsdfs.shell import STEEP
-from fakefur_mi.model import core, curved as curved_model, layer as layer_model
+from fakefur_mi.plugins.fakefur_shell import STEEP
+from fakefur_mi.model import core, curved as curved_model, layer
 from fakefur_mi.params import FakeFurError
 from fakefur_mi.scene import SceneError, load_scene
 
@@ -90,14 +90,14 @@ def test_mesh_shell_offsets_each_vertex_by_its_height(variant_llvm_ad_rgb):
     mesh.add_attribute('vertex_hair', 3, hair)
     bsdf = mi.load_dict(coat(tangent={'type': 'mesh_attribute', 'name': 'vertex_hair'},
                              tangent_space='world', length=0.05))
-    shell = layer.mesh_shell(mi, mesh, bsdf)('cow_shell')
+    shell = shells.mesh_shell(mi, mesh, bsdf)('cow_shell')
     sv = np.array(mi.traverse(shell)['vertex_positions']).reshape(-1, 3)
     h = np.linalg.norm(sv - v, axis=1)
     # T = +y world: T.N = n_y where the hair points out of the skin, else the minimum
     expect = 0.05 * np.maximum(n[:, 1], core.LAYER_TZ_MIN)
     assert np.allclose(h, expect, rtol=1e-3, atol=1e-6)
     assert np.allclose(np.array(mi.traverse(shell)['vertex_hair']), hair)
-    spread = np.array(mi.traverse(shell)[layer.SPREAD])
+    spread = np.array(mi.traverse(shell)[shells.SPREAD])
     assert np.all(spread > 0.5) and np.all(np.isfinite(spread))
 
 
@@ -107,7 +107,7 @@ def test_a_mesh_gets_its_layer_in_a_scene(variant_llvm_ad_rgb):
     scene = fakefur_mi.load_dict(cow_scene(16))
     shell = shell_of(scene)
     assert shell.is_mesh() and str(shell.bsdf()).startswith('FakeFurShell')
-    assert shell.has_attribute(layer.SPREAD)
+    assert shell.has_attribute(shells.SPREAD)
     img = np.array(mi.render(scene, spp=2))
     assert np.all(np.isfinite(img)) and img.max() > 0
 
@@ -391,7 +391,7 @@ def test_over_curved_skin_the_layer_is_as_high_as_the_hairs_climb(variant_llvm_a
     t_z = 0.3 / math.hypot(1.0, 0.3)
     flat_h = length * t_z
     top = float(np.array(shells[True].bbox().max)[0]) - 1.0
-    want = layer_model.layer_top(mi.Float(length), mi.Float(t_z), mi.Float(1.0))
+    want = layer.layer_top(mi.Float(length), mi.Float(t_z), mi.Float(1.0))
     assert top == pytest.approx(float(want[0]), rel=1e-4)
     assert top > 1.3 * flat_h
     rng = np.random.default_rng(1)
@@ -416,7 +416,7 @@ SKINS = {'sphere': ({'type': 'sphere', 'radius': 1.0}, 1.0),
 def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
     """The shadow of the hair that a chord meets: from points in the layer (at 0.5 and
     0.85 of its height) along L, the probability that the straight line passes the
-    strands against the layer's transmittance (layer_model.layer_shadow), binned by L.N.
+    strands against the layer's transmittance (layer.layer_shadow), binned by L.N.
 
     - Where the line meets the skin the layer gives no light, and it gives some where
       the line passes the skin (on the sphere exactly, but for lines that graze it; on
@@ -461,7 +461,7 @@ def test_the_layers_shadow_matches_strands(variant_llvm_ad_rgb, tmp_path, kind):
     w /= np.linalg.norm(w, axis=1, keepdims=True)
     l = mi.Vector3f(w.astype(np.float32).T)
     kappa_l = dr.maximum(curved_model.normal_curvature(si.to_local(l), p.curvature), 0.0)
-    shadow = np.array(layer_model.layer_shadow(l, hair, kappa_l, p.hair_count))
+    shadow = np.array(layer.layer_shadow(l, hair, kappa_l, p.hair_count))
     line = mi.Ray3f(mi.Point3f((root + u * (frac * top)[:, None]).astype(np.float32).T), l)
     passed = ~np.isfinite(np.array(strands.ray_intersect(line).t))
     on_skin = np.isfinite(np.array(skin_scene.ray_intersect(line).t))
@@ -538,7 +538,7 @@ def layer_furnace(density_area, multiple_scattering, res=128):
     ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
     o = np.array([0.0, -4.5, 0.0])
     closest = np.linalg.norm(o + (-(ray @ o))[..., None] * ray, axis=-1)
-    top = float(layer_model.layer_top(length, math.sqrt(0.5), 1.0))
+    top = float(layer.layer_top(length, math.sqrt(0.5), 1.0))
     return img, closest, top
 
 
@@ -549,7 +549,7 @@ def test_a_non_absorbing_layer_returns_all_light_in_a_white_furnace(variant_llvm
     layer of a coat that absorbs nothing return all the light, as the coat's own
     interior does, where the coat has multiple scattering (the layer's hair then gets
     the light that its single scattering loses to the layer's shadow and the skin:
-    layer_model.layer_lost). By distance past the skin's outline, in quarters of the layer's
+    layer.layer_lost). By distance past the skin's outline, in quarters of the layer's
     height: within 4 % of 1 (measured 0.999-1.027; without it 0.22-0.74, the rim a dark
     line round a bright coat; the coat inside 1.003 and 1.033). Goldman's single
     scattering keeps losing it (0.26-0.84)."""
@@ -574,7 +574,7 @@ def test_the_layers_lost_light_in_a_scalar_variant(variant_scalar_rgb):
 
 
 def check_layer_lost():
-    """layer_model.layer_lost against the integral it approximates, by a 400 x 800 midpoint
+    """layer.layer_lost against the integral it approximates, by a 400 x 800 midpoint
     grid over the sphere in float64 (numpy): from a hair at the height fraction z over
     flat skin, 1 - int_up |T x L| e^(-x(z) |T x L| / L.z) dL / int |T x L| dL, with x(z)
     the tapered hairs' coverage above z: within 0.005 (the 18-direction rule; measured
@@ -596,13 +596,13 @@ def check_layer_lost():
             up = L[..., 2] > 0
             trans = np.exp(-x_all * above * s_tl[up] / L[..., 2][up])
             want = 1.0 - (s_tl[up] * trans * dw[up]).sum() / (s_tl * dw).sum()
-            hair = layer_model.LayerEnd(
+            hair = layer.LayerEnd(
                 n=mi.Vector3f(0, 0, 1), t=tv, z=mi.Float(z * h), top=mi.Float(h),
                 density=mi.Float(x_all / (length * (rb + rt))),
                 hair_area=mi.Float(length * (rb + rt)), length=mi.Float(length),
                 radius_base=mi.Float(rb), radius_tip=mi.Float(rt), spread=mi.Float(1.0),
                 kappa_t=mi.Float(0.0))
-            got = layer_model.layer_lost(tv, [(1.0, hair)], mi.Float(0.0))
+            got = layer.layer_lost(tv, [(1.0, hair)], mi.Float(0.0))
             assert float(np.ravel(got)[0]) == pytest.approx(want, abs=0.005), (t, x_all, z)
 
 
@@ -615,15 +615,15 @@ def test_chord_counts_the_hair_fields_divergence(variant_llvm_ad_rgb):
     t = t / dr.norm(t)
 
     def end(delta):  # both ends alike: the chord runs along the flat layer's top
-        return layer_model.LayerEnd(
+        return layer.LayerEnd(
             t=t, n=mi.Vector3f(0, 0, 1), density=mi.Float(3000.0),
             hair_area=mi.Float(0.3 * 6e-4), length=mi.Float(0.3), radius_base=mi.Float(4e-4),
             radius_tip=mi.Float(2e-4), spread=mi.Float(1.0), kappa_t=mi.Float(0.0),
             divergence=None if delta is None else mi.Float(delta))
     d = mi.Vector3f(0.6, -0.8, 0.0)
-    tau0, _ = layer_model.layer_chord(d, end(None), end(None), mi.Float(0.5))
+    tau0, _ = layer.layer_chord(d, end(None), end(None), mi.Float(0.5))
     for delta in (0.5, -0.4, 5.0):
-        tau, hairs = layer_model.layer_chord(d, end(delta), end(delta), mi.Float(0.5))
+        tau, hairs = layer.layer_chord(d, end(delta), end(delta), mi.Float(0.5))
         want = max(1.0 - delta * 0.3, 0.0)
         assert float(tau[0]) == pytest.approx(want * float(tau0[0]), rel=1e-5, abs=1e-9), delta
         assert all(float(h.divergence[0]) == pytest.approx(delta) for _, h in hairs)
@@ -638,7 +638,7 @@ def test_coverage_of_a_flat_chord_is_goldmans(variant_llvm_ad_rgb):
     t = np.array(TANGENT) / np.linalg.norm(TANGENT)
     wv = mi.Vector3f(w.astype(np.float32))
     tv = mi.Vector3f(*[float(c) for c in t])
-    sigma = layer_model.layer_extinction(wv, tv, 2.0, 0.15, 0.3)
+    sigma = layer.layer_extinction(wv, tv, 2.0, 0.15, 0.3)
     x = core.coverage(wv, tv, 2.0, 0.15)
     h = 0.3 * t[2]
     assert np.allclose(np.array(sigma) * h / w[2], np.array(x), rtol=1e-5)
@@ -726,13 +726,13 @@ def test_a_change_of_the_layers_height_after_loading_is_warned_once(variant_llvm
 def test_the_fit_refuses_the_layers_height(variant_llvm_ad_rgb, tmp_path):
     """fakefur fit would move the length under a shell that stays: refused in one line
     that names the parameter and the shape."""
-    from fakefur_mi.fit import FitError, fit
+    from fakefur_mi.fit import FitError, FitOptions, fit
     path = tmp_path / 'ball.xml'
     path.write_text(XML)
     with pytest.raises(FitError, match=r'^"length" sets the height of the fur layer '
                        r'\("shell"\) of shape "ball"') as e:
-        fit(str(path), np.zeros((32, 32, 3)), ['density', 'length'], iters=1,
-            progress=False)
+        fit(str(path), np.zeros((32, 32, 3)), ['density', 'length'],
+            FitOptions(iters=1, progress=False))
     assert '\n' not in str(e.value)
 
 

@@ -1,6 +1,6 @@
 """One parameter table: params.py, the plugin's documentation block and the README agree.
 
-Every parameter the BSDF takes appears in the doc block (fakefur_mi/bsdfs/fakefur.py)
+Every parameter the BSDF takes appears in the doc block (fakefur_mi/plugins/fakefur.py)
 and in the README's table with the default that params.py gives it; the doc block's
 XML example and its dict twin are the same BSDF; the fit moves each parameter the
 way params.py says.
@@ -12,7 +12,7 @@ import re
 import numpy as np
 import pytest
 
-import fakefur_mi.bsdfs.fakefur as plugin
+import fakefur_mi.plugins.fakefur as plugin
 from fakefur_mi import params as P
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -80,8 +80,54 @@ def test_doc_example_xml_and_dict_agree(variant_llvm_ad_rgb):
         assert np.allclose(np.array(a[k]), np.array(b[k]), atol=1e-6), k
 
 
+PLUGIN_FILES = sorted(f[:-3] for f in os.listdir(os.path.join(ROOT, 'fakefur_mi', 'plugins'))
+                      if f.endswith('.py') and f != '__init__.py')
+
+
+def doc_examples(name):
+    """(XML text, dict) of the example in plugin ``name``'s doc block (its code tabs)."""
+    import ast
+    path = os.path.join(ROOT, 'fakefur_mi', 'plugins', f'{name}.py')
+    doc = ast.get_docstring(ast.parse(open(path).read()), clean=False)
+    tabs = re.split(r'\n    \.\. code-tab:: (\w+)\n(?:\s+:name: \w+\n)?', doc)
+    code = dict(zip(tabs[1::2], tabs[2::2]))
+    xml = '\n'.join(line[8:] for line in code['xml'].rstrip().splitlines())
+    xml = re.sub(r'^<(\w+) ', r'<\1 version="3.0.0" ', xml.strip(), count=1)
+    d = eval('{' + code['python'].strip() + '}')
+    return xml, (d if 'type' in d else next(iter(d.values())))
+
+
+def test_the_doc_example_reader_reads_each_form():
+    """doc_examples itself, on the two forms a block's dict takes: the object's own
+    entries, and one named entry."""
+    xml, d = doc_examples('fakefur_shell')
+    assert xml.startswith('<shape version="3.0.0" type="sphere">') and d['type'] == 'sphere'
+    xml, d = doc_examples('fakefur_strand')
+    assert d['type'] == 'linearcurve' and d['bsdf']['type'] == 'fakefur_strand'
+
+
+@pytest.mark.parametrize('name', PLUGIN_FILES)
+def test_every_plugins_doc_example_loads_the_same_from_xml_and_dict(name, tmp_path,
+                                                                     variant_llvm_ad_rgb):
+    """The XML and the dict of each plugin's doc block (fakefur_mi/plugins/*.py, what
+    docs/plugins.md shows) load, and give the same parameters."""
+    import mitsuba as mi
+    xml, d = doc_examples(name)
+    # the files an example names, made in tmp_path and named by their full paths
+    np.savetxt(tmp_path / 'strands.txt', [[0, 0, 0, 1e-3], [0, 0, 0.1, 1e-3]])
+    np.save(tmp_path / 'strands_tangents.npy', np.array([[0.0, 0.0, 1.0]], np.float32))
+    for f in ('strands.txt', 'strands_tangents.npy'):
+        xml = xml.replace(f'"{f}"', f'"{tmp_path / f}"')
+        d = eval(repr(d).replace(f"'{f}'", repr(str(tmp_path / f))))
+    a, b = mi.traverse(mi.load_string(xml)), mi.traverse(mi.load_dict(d))
+    assert set(a.keys()) == set(b.keys())
+    for k in a.keys():
+        x, y = (getattr(v, 'matrix', v) for v in (a[k], b[k]))  # a transform's matrix
+        assert np.allclose(np.array(x), np.array(y), atol=1e-6), k
+
+
 def test_fit_transforms_come_from_params():
-    from fakefur_mi.fit import FITTABLE, Latent
+    from fakefur_mi.fit.problem import FITTABLE, Latent
     import drjit as dr
     import mitsuba as mi
     mi.set_variant('llvm_ad_rgb')
@@ -113,7 +159,8 @@ def test_plugin_reference_is_generated_from_the_doc_blocks():
     spec.loader.exec_module(gen)
     text = gen.page()
     assert open(os.path.join(ROOT, 'docs', 'plugins.md')).read() == text
-    section = text[text.index('## Fake fur'):text.index('## The fur layer')]
+    start = text.index('## Fake fur (`fakefur`)')
+    section = text[start:text.index('\n## ', start)]
     rows = [line for line in section.splitlines() if line.startswith('| `')]
     names = {n for row in rows for n in re.findall(r'`(\w+)`', row.split(' | ')[0])}
     assert names == set(P.ALL_PARAMS), names ^ set(P.ALL_PARAMS)

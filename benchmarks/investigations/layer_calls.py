@@ -55,7 +55,7 @@ def main():
     mi = set_up('llvm_ad_rgb')
     import drjit as dr
     import fakefur_mi
-    from fakefur_mi.bsdfs.shell import STEEP, WALK
+    from fakefur_mi.plugins.fakefur_shell import STEEP, WALK
     from cases import dachshund_case, layer_scene, single
     scene = fakefur_mi.load_dict(layer_scene(single(dachshund_case(mi))))
     shell = next(s for s in scene.shapes() if s.id().endswith('_shell'))

@@ -11,3 +11,5 @@ way round:
 - :mod:`.coat`: the coat as the plugins see it, composing the above;
 - :mod:`.layer`: the fur layer past the skin.
 """
+
+from __future__ import annotations

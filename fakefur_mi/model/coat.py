@@ -7,19 +7,23 @@ They dispatch on the fields of :class:`~fakefur_mi.model.core.FurParams` (None w
 coat has not got an option).
 """
 
+from __future__ import annotations
+
+from typing import Optional
+
 import drjit as dr
 
 from . import curved, multiple
 from . import fibre as fibre_hair
-from .core import (INV_PI, HairGeometry, cone_pdf, correlated_shadow, coverage,
-                   depth_shadow, f_dir, f_surface, hair_shadow, lambda_skin,
-                   log_transmittance, opacity, psi_diffuse, psi_diffuse_fibre,
-                   psi_specular, sample_cone, skin_overlap, spread_exponent,
+from .core import (Float, FurParams, HairGeometry, INV_PI, Mask, Point2, Spectrum, Vector,
+                   cone_pdf, correlated_shadow, coverage, depth_shadow, f_dir, f_surface,
+                   hair_shadow, lambda_skin, log_transmittance, opacity, psi_diffuse,
+                   psi_diffuse_fibre, psi_specular, sample_cone, skin_overlap, spread_exponent,
                    spread_highlight, spread_sine, square_to_cosine_hemisphere, strip_width)
 from .split import with_density
 
 
-def fur_coverage(v, p):
+def fur_coverage(v: Vector, p: FurParams) -> Float:
     """x(V) of the coat ``p``: over flat skin (MODEL.md), or over curved skin where
     ``p`` carries the skin's curvature (:func:`fakefur_mi.model.curved.curved_coverage`)."""
     if p.curvature is None:
@@ -27,7 +31,7 @@ def fur_coverage(v, p):
     return curved.curved_coverage(v, p)
 
 
-def fur_opacity(v, p):
+def fur_opacity(v: Vector, p: FurParams) -> Float:
     """alpha(V) of the coat ``p`` (:func:`fur_coverage`)."""
     return opacity(fur_coverage(v, p), p.hair_count)
 
@@ -36,7 +40,7 @@ def fur_opacity(v, p):
 STRAND_SHADOW_MIN = 0.1
 
 
-def strip_scale(p):
+def strip_scale(p: FurParams) -> Optional[Float]:
     """c of :func:`~fakefur_mi.model.core.strip_width` for the coat ``p``, or None where
     the coat gives no hair width (``hair_area`` alone: the paths taken as independent)."""
     if p.length is None:
@@ -44,7 +48,7 @@ def strip_scale(p):
     return strip_width(p.density, p.length, p.radius_base, p.radius_tip, p.tangent.z)
 
 
-def coat_shadow(p, x_e, x_l, geo):
+def coat_shadow(p: FurParams, x_e: Float, x_l: Float, geo: HairGeometry) -> Float:
     """The light that reaches the hair seen from E (x_e, x_l: the coat's x(E), x(L);
     geo: the HairGeometry of T, L, E, whose kappa and sin_phi place E and L about T):
     at its depth in the coat,
@@ -59,7 +63,7 @@ def coat_shadow(p, x_e, x_l, geo):
     return correlated_shadow(p.shadow, x_e, x_l, geo.kappa, geo.sin_phi, c, p.hair_count)
 
 
-def skin_light(p, x_e, x_l, geo):
+def skin_light(p: FurParams, x_e: Float, x_l: Float, geo: HairGeometry) -> Float:
     """1 - alpha(L), the light that reaches the skin, times e^ov where the light's path
     from the skin point runs through the view's strip (p.depth_shadow and the hair's
     width, :func:`~fakefur_mi.model.core.skin_overlap`)."""
@@ -71,13 +75,15 @@ def skin_light(p, x_e, x_l, geo):
     return dr.exp(dr.minimum(log_transmittance(x_l, p.hair_count) + ov, 0.0))
 
 
-def split_shadow(e, l, p, geo):
+def split_shadow(e: Vector, l: Vector, p: FurParams,
+                 geo: HairGeometry) -> tuple[FurParams, FurParams, Float]:
     """(p along E, p along L, the reference hair's shadow) of a coat split with
     strands (p.hybrid, a :class:`fakefur_mi.model.split.HybridShare`): the fake fur
     takes its own share of the density along each path; the strands' shadow reaches the skin point through the
     integrator's shadow ray, exp(-x_s(L)) in expectation (x_s = x(L) - x_fake(L)),
     while the hair is in the layer and sees the full coat's shadow (:func:`coat_shadow`):
     so the hair's shadow is that over exp(-x_s(L)) (at least STRAND_SHADOW_MIN)."""
+    assert p.hybrid is not None, 'a coat split with strands only (p.hybrid)'
     p_e = with_density(p, p.hybrid.fake(e))
     p_l = with_density(p, p.hybrid.fake(l))
     p_full = with_density(p, p.hybrid.density)
@@ -87,21 +93,21 @@ def split_shadow(e, l, p, geo):
     return p_e, p_l, coat_shadow(p_full, fur_coverage(e, p_full), x_full, geo) / strands
 
 
-def light_sine(geo, p):
+def light_sine(geo: HairGeometry, p: FurParams) -> Float:
     """|T x L| of the diffuse lobe, or its mean over the hairs' spread (p.spread)."""
     if p.spread is None:
         return geo.s_tl
     return spread_sine(geo.s_tl, geo.c_tl, p.spread)
 
 
-def highlight_exponent(geo, p):
+def highlight_exponent(geo: HairGeometry, p: FurParams) -> Float:
     """The highlight's exponent: p, or p' of the hairs' spread (:func:`spread_exponent`)."""
     if p.spread is None:
         return p.exponent
     return spread_exponent(p.exponent, p.spread, geo.kappa)
 
 
-def sampling_exponent(p):
+def sampling_exponent(p: FurParams) -> Float:
     """The exponent the highlight's cone is sampled with: p, or the widest p' of the
     spread (kappa = 1), so that the samples cover the lobe at every azimuth."""
     if p.spread is None:
@@ -109,7 +115,7 @@ def sampling_exponent(p):
     return spread_exponent(p.exponent, p.spread, 1.0)
 
 
-def eval_lobes(e, l, p):
+def eval_lobes(e: Vector, l: Vector, p: FurParams) -> tuple[Spectrum, Spectrum]:
     """(diffuse, glossy) parts of eval(E, L) = BSDF * cos, for E.z, L.z > 0.
 
     diffuse = alpha(E) shadow f_dir f_surf psi_d + (1 - alpha(E)) lambda_skin
@@ -150,7 +156,8 @@ def eval_lobes(e, l, p):
     return diffuse, glossy
 
 
-def hair_lobes(p, t, e, l, fibre):
+def hair_lobes(p: FurParams, t: Vector, e: Vector, l: Vector,
+               fibre: bool) -> tuple[Spectrum, Spectrum]:
     """(diffuse, glossy) of one reference hair as a fibre (no cosine: the part of a
     phase function), f_dir included: MODEL.md's psi (``fibre`` False) or the
     fibre-normalised hair (True). ``p`` holds kd, ks, exponent, reflect, transmit,
@@ -166,7 +173,7 @@ def hair_lobes(p, t, e, l, fibre):
     return diffuse * fdir, glossy * fdir
 
 
-def specular_probability(e, p):
+def specular_probability(e: Vector, p: FurParams) -> Float:
     """Probability of sampling the highlight cone rather than the cosine lobe.
 
     Proportional to the lobes' albedos (colour means): alpha(E) K_s C_p for the
@@ -193,14 +200,15 @@ def specular_probability(e, p):
     return dr.select(total > 0.0, w_s / dr.select(total > 0.0, total, 1.0), 0.0)
 
 
-def mixture_pdf(e, l, p, p_spec):
+def mixture_pdf(e: Vector, l: Vector, p: FurParams, p_spec: Float) -> Float:
     """Density of ``sample_mixture``: (1 - p_spec) L.z / pi + p_spec cone_pdf."""
     geo = HairGeometry(p.tangent, l, e)
     return ((1.0 - p_spec) * dr.maximum(l.z, 0.0) * INV_PI
             + p_spec * cone_pdf(geo, sampling_exponent(p), p.tangent.z))
 
 
-def sample_mixture(e, p, p_spec, sample1, sample2):
+def sample_mixture(e: Vector, p: FurParams, p_spec: Float, sample1: Float,
+                   sample2: Point2) -> tuple[Vector, Mask, Mask]:
     """Draw L from the mixture; sample1 picks the lobe and is reused, rescaled.
 
     Returns (L, glossy, valid): glossy marks the highlight lobe, valid is False

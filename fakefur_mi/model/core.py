@@ -19,11 +19,22 @@ Inputs to ``log``, ``sqrt`` and divisions are clamped *before* the operation,
 so that the branch ``dr.select`` discards cannot leak NaN into gradients.
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Callable, Optional, Protocol, TypeAlias
 
 import drjit as dr
+
+# The model's values: Dr.Jit arrays of any backend (the variant's mi.Float, ...) or, in
+# Mitsuba's scalar variants, Python floats; the type checker sees them as Any, since
+# Dr.Jit's types depend on the variant that is set.
+Float: TypeAlias = Any     # a float per lane (mi.Float) or a Python float
+Mask: TypeAlias = Any      # a bool per lane (mi.Bool) or a Python bool
+Spectrum: TypeAlias = Any  # the variant's colour (mi.UnpolarizedSpectrum) or a float
+Vector: TypeAlias = Any    # a 3-vector (mi.Vector3f), in the local shading frame
+Point2: TypeAlias = Any    # a 2D sample (mi.Point2f)
 
 
 INV_PI = 1.0 / math.pi
@@ -60,7 +71,7 @@ BETA_SERIES_P = 16.0
 
 
 
-def log1p(y):
+def log1p(y: Float) -> Float:
     """log(1 + y) for y > -1, accurate for small |y| (5-term series there)."""
     small = dr.abs(y) < SERIES_CUT
     ys = dr.select(small, y, 0.0)
@@ -69,7 +80,7 @@ def log1p(y):
     return dr.select(small, series, dr.log(dr.maximum(1.0 + yl, TINY)))
 
 
-def expm1(z):
+def expm1(z: Float) -> Float:
     """exp(z) - 1 for z <= 0 (any finite z), accurate for small |z|."""
     small = dr.abs(z) < SERIES_CUT
     zs = dr.select(small, z, 0.0)
@@ -78,14 +89,14 @@ def expm1(z):
     return dr.select(small, series, dr.exp(zl) - 1.0)
 
 
-def smoothstep(a, b, x):
+def smoothstep(a: Float, b: Float, x: Float) -> Float:
     """Hermite step from 0 at x = a to 1 at x = b; a hard step at a where b <= a."""
     wide = b > a
     t = dr.clip((x - a) / dr.select(wide, b - a, 1.0), 0.0, 1.0)
     return dr.select(wide, t * t * (3.0 - 2.0 * t), dr.select(x >= a, 1.0, 0.0))
 
 
-def cos_power_integral(p):
+def cos_power_integral(p: Float) -> Float:
     """B(p) = integral of cos^p over [-pi/2, pi/2] = sqrt(pi) G((p+1)/2) / G(p/2+1).
 
     lgamma below ``BETA_SERIES_P``; above it the float32 difference of two large
@@ -108,12 +119,12 @@ def cos_power_integral(p):
 
 
 
-def hair_area(length, radius_base, radius_tip):
+def hair_area(length: Float, radius_base: Float, radius_tip: Float) -> Float:
     """A_h = l (r_b + r_t): the side-on silhouette of a tapered hair of radii r."""
     return length * (radius_base + radius_tip)
 
 
-def reference_tangent(t):
+def reference_tangent(t: Vector) -> Vector:
     """T = normalize(t), or N = (0, 0, 1) where |t| ~ 0."""
     n2 = dr.squared_norm(t)
     ok = n2 > EPS * EPS
@@ -122,7 +133,7 @@ def reference_tangent(t):
     return dr.select(ok, tn, vec(0.0, 0.0, 1.0))
 
 
-def comb_tangent(c, lift_degrees):
+def comb_tangent(c: Vector, lift_degrees: Float) -> Vector:
     """The hair combed along c (local frame), lifted out of the skin by lift_degrees.
 
     c is projected into the skin (its z dropped) and normalised to t; the hair is
@@ -142,7 +153,7 @@ def comb_tangent(c, lift_degrees):
 LAYER_TZ_MIN = 0.05
 
 
-def layer_taper(radius_base, radius_tip, z):
+def layer_taper(radius_base: Float, radius_tip: Float, z: Float) -> Float:
     """w(z) / w_mean for a hair tapering linearly from r_b at the root to r_t at the
     tip, at the fraction z = height / h of the layer: the share of the mean side-on
     width A_h / l that the hairs show there."""
@@ -158,7 +169,8 @@ def layer_taper(radius_base, radius_tip, z):
 
 
 
-def coverage(v, t, density, area, spread=None):
+def coverage(v: Vector, t: Vector, density: Float, area: Float,
+             spread: Optional[Float] = None) -> Float:
     """x(V) = D A_h g(V), g(V) = |V x T| / V.z (finite: V.z clamped at TINY); with a
     spread of the hairs' directions (``spread`` = d, :func:`spread_variance`), |V x T|
     is its mean over them (:func:`hair_sine`)."""
@@ -176,7 +188,7 @@ def coverage(v, t, density, area, spread=None):
 _RICE = (1.0 - 0.5 * SQRT_PI, 0.73549265, 0.26931737, 0.33654377, 0.45824306, 0.68990052)
 
 
-def spread_variance(spread_degrees):
+def spread_variance(spread_degrees: Float) -> Float:
     """d = 1 - E[(T'.T)^2] = 2 m_1 sigma^2 for hairs T' about the coat's T by a von
     Mises-Fisher law of concentration 1 / sigma^2, sigma = the spread in radians (about
     the standard deviation of a hair's angle from T in any plane through T); m_1 =
@@ -187,7 +199,7 @@ def spread_variance(spread_degrees):
     return 2.0 * m1 * s2
 
 
-def spread_sine(s, c, d):
+def spread_sine(s: Float, c: Float, d: Float) -> Float:
     """E|X x T'| over the spread d (:func:`spread_variance`) of a direction X at sine s
     and cosine c from T: the root of its second moment s^2 + d (3 c^2 - 1) / 2 (exact
     for the von Mises-Fisher law) times the ratio of the mean to it (``_RICE``; s
@@ -201,7 +213,7 @@ def spread_sine(s, c, d):
     return dr.select(some, dr.sqrt(m2) * ratio, s)
 
 
-def hair_sine(x, t, spread):
+def hair_sine(x: Vector, t: Vector, spread: Optional[Float]) -> Float:
     """|X x T|, or its mean over the hairs' spread (``spread`` = d; None: none)."""
     s = dr.norm(dr.cross(x, t))
     if spread is None:
@@ -209,7 +221,7 @@ def hair_sine(x, t, spread):
     return spread_sine(s, dr.dot(x, t), spread)
 
 
-def spread_exponent(p, d, kappa):
+def spread_exponent(p: Float, d: Float, kappa: Float) -> Float:
     """The highlight exponent p' = p / (1 + p d (1 + kappa)) of a coat whose hairs
     spread by d (:func:`spread_variance`): as the hair turns by delta (d / 2 per axis),
     the offset beta from the cone moves by delta.(e_L + e_E), of variance d (1 + kappa)
@@ -223,14 +235,14 @@ def spread_exponent(p, d, kappa):
 SPREAD_SINE_GAIN_MAX = 2.0
 
 
-def spread_sine_gain(s, c, d):
+def spread_sine_gain(s: Float, c: Float, d: Float) -> Float:
     """E|T' x X| / |T x X| for X at sine s and cosine c from T, at most
     ``SPREAD_SINE_GAIN_MAX``: what a highlight that returns in proportion to |T x E|
     gains from the hairs' spread d."""
     return dr.minimum(spread_sine(s, c, d) / dr.maximum(s, EPS), SPREAD_SINE_GAIN_MAX)
 
 
-def spread_highlight(geo, d):
+def spread_highlight(geo: HairGeometry, d: Float) -> Float:
     """The spread highlight's integral over L back to its hairs' mean (docs/MODEL.md, "A
     spread of hair directions"): each hair's highlight returns in proportion to
     |T' x E|, hence E|T' x E| / |T x E| (:func:`spread_sine_gain`); and the lobe,
@@ -240,7 +252,7 @@ def spread_highlight(geo, d):
     return spread_sine_gain(geo.s_te, geo.c_te, d) * dr.exp(0.5 * d * (1.0 + geo.kappa))
 
 
-def log_transmittance(x, hair_count):
+def log_transmittance(x: Float, hair_count: Float) -> Float:
     """log(1 - alpha) = n log(1 - x/n) (n >= 1, x/n below 1); -x (n = 0)."""
     finite = hair_count >= 1.0
     n = dr.select(finite, hair_count, 1.0)
@@ -248,19 +260,20 @@ def log_transmittance(x, hair_count):
     return dr.select(finite, n * log1p(-y), -x)
 
 
-def opacity(x, hair_count):
+def opacity(x: Float, hair_count: Float) -> Float:
     """alpha = 1 - (1 - x/n)^n (n >= 1, base clamped to [0, 1]); 1 - e^-x (n = 0)."""
     return -expm1(log_transmittance(x, hair_count))
 
 
-def opacity_ratio(x, hair_count):
+def opacity_ratio(x: Float, hair_count: Float) -> Float:
     """q(x) = alpha(x) / x, 1 at x = 0: the mean transmittance e^-(x u) of a hair at a
     depth u uniform in the coat (n = 0), and its binomial twin (n >= 1)."""
     small = x <= TINY
     return dr.select(small, 1.0, opacity(x, hair_count) / dr.select(small, 1.0, x))
 
 
-def opacity_from(v, t, density, area, hair_count):
+def opacity_from(v: Vector, t: Vector, density: Float, area: Float,
+                 hair_count: Float) -> Float:
     """alpha(V) of MODEL.md; 1 for V.z <= 0 (the grazing limit) unless x = 0."""
     return opacity(coverage(v, t, density, area), hair_count)
 
@@ -285,7 +298,8 @@ class HairGeometry:
     so that a spread coat has no plane in which view and light share all their hairs.
     """
 
-    def __init__(self, t, l, e, spread=None):
+    def __init__(self, t: Vector, l: Vector, e: Vector,
+                 spread: Optional[Float] = None) -> None:
         txl = dr.cross(t, l)
         txe = dr.cross(t, e)
         self.c_tl = dr.dot(t, l)
@@ -304,22 +318,22 @@ class HairGeometry:
         self.cone = dr.clip(ss - self.c_tl * self.c_te, -1.0, 1.0)
 
 
-def f_dir(kappa, rho_r, rho_t):
+def f_dir(kappa: Float, rho_r: Float, rho_t: Float) -> Float:
     """Back (kappa = 1) versus forward (kappa = -1) scattering weight."""
     return (1.0 + kappa) * 0.5 * rho_r + (1.0 - kappa) * 0.5 * rho_t
 
 
-def f_surface(l_z, d, w_min, w_max):
+def f_surface(l_z: Float, d: Float, w_min: Float, w_max: Float) -> Float:
     """1 + d (smoothstep(w_min, w_max, L.z) - 1): hair darkening on the shadowed side."""
     return 1.0 + d * (smoothstep(w_min, w_max, l_z) - 1.0)
 
 
-def psi_diffuse(kd, hair_color, s_tl):
+def psi_diffuse(kd: Float, hair_color: Spectrum, s_tl: Float) -> Spectrum:
     """Kajiya-Kay diffuse K_d C_h |T x L| 2/pi^2 (hemispherical albedo K_d C_h)."""
     return hair_color * (kd * s_tl * TWO_OVER_PI2)
 
 
-def cone_lobe(cone, p):
+def cone_lobe(cone: Float, p: Float) -> Float:
     """max(0, cone)^p / (2 pi B(p)): the highlight's longitudinal profile, normalised.
 
     Zero where cone <= 0 also for p = 0, matching B(p)'s domain [-pi/2, pi/2].
@@ -330,13 +344,13 @@ def cone_lobe(cone, p):
     return dr.select(pos, lobe, 0.0) / (2.0 * math.pi * cos_power_integral(p))
 
 
-def psi_diffuse_fibre(kd, hair_color, s_tl):
+def psi_diffuse_fibre(kd: Float, hair_color: Spectrum, s_tl: Float) -> Spectrum:
     """The same lobe as a fibre: K_d C_h |T x L| / pi^2, half the light up (albedo
     K_d C_h over the sphere): the coat's hair with multiple scattering on."""
     return hair_color * (kd * s_tl * INV_PI2)
 
 
-def psi_specular(ks, specular_color, cone, p):
+def psi_specular(ks: Float, specular_color: Spectrum, cone: Float, p: Float) -> Spectrum:
     """K_s C_p max(0, cone)^p / (2 pi B(p))."""
     return specular_color * (ks * cone_lobe(cone, p))
 
@@ -347,12 +361,12 @@ def psi_specular(ks, specular_color, cone, p):
 
 
 
-def hair_shadow(shadow, alpha_l):
+def hair_shadow(shadow: Float, alpha_l: Float) -> Float:
     """1 - s alpha(L): the light that reaches the reference hair."""
     return 1.0 - shadow * alpha_l
 
 
-def depth_shadow(shadow, x_e, x_l, hair_count):
+def depth_shadow(shadow: Float, x_e: Float, x_l: Float, hair_count: Float) -> Float:
     """The light that reaches the first hair seen along E, at its depth in the coat:
     q(x_E + 2 s x_L) / q(x_E), q = :func:`opacity_ratio` (docs/MODEL.md, "The shadow at
     depth"). The first hair lies at a depth u (a fraction of the coat's) with density
@@ -368,7 +382,8 @@ _GL4 = ((0.0694318442029737, 0.1739274225687269), (0.3300094782075719, 0.3260725
         (0.6699905217924281, 0.3260725774312731), (0.9305681557970263, 0.1739274225687269))
 
 
-def strip_width(density, length, radius_base, radius_tip, t_z):
+def strip_width(density: Float, length: Float, radius_base: Float, radius_tip: Float,
+                t_z: Float) -> Float:
     """c = D w^2 / T.N, w = r_b + r_t the hair's mean width: the optical depth along a
     path over which the view's and the light's strips, parting at the angle phi about
     the hair, stay together, times sin(phi) (docs/MODEL.md, "View and light through the
@@ -377,7 +392,8 @@ def strip_width(density, length, radius_base, radius_tip, t_z):
     return density * w * w / dr.maximum(t_z, LAYER_TZ_MIN)
 
 
-def view_overlap(x_e, x_l, kappa, s_phi, c):
+def view_overlap(x_e: Float, x_l: Float, kappa: Float, s_phi: Float,
+                 c: Float) -> tuple[Float, Float]:
     """(mu, reach): where E and L lie on the same side about the hair (kappa = cos phi >
     0, phi the angle between the paths projected along T), the light's path from a
     point of the view's runs in the view's hair-free strip for an optical depth
@@ -390,7 +406,8 @@ def view_overlap(x_e, x_l, kappa, s_phi, c):
     return mu, reach
 
 
-def correlated_shadow(shadow, x_e, x_l, kappa, s_phi, c, hair_count):
+def correlated_shadow(shadow: Float, x_e: Float, x_l: Float, kappa: Float,
+                      s_phi: Float, c: Float, hair_count: Float) -> Float:
     """The shadow at depth (:func:`depth_shadow`) where the light's path runs through
     the view's hair-free strip (:func:`view_overlap`; c = 0: none): the light's
     optical depth from depth u is x_L u less the strips' overlap, ov(u) = m - m^2
@@ -425,7 +442,7 @@ def correlated_shadow(shadow, x_e, x_l, kappa, s_phi, c, hair_count):
     return base * dr.maximum(gain, 1.0)
 
 
-def skin_overlap(x_e, x_l, kappa, s_phi, c):
+def skin_overlap(x_e: Float, x_l: Float, kappa: Float, s_phi: Float, c: Float) -> Float:
     """The optical depth by which the light's path from the skin point runs through the
     view's strip, the view having reached the skin (:func:`view_overlap` at u = 1):
     ov = m - m^2 sin(phi) / (2 c), m = min(mu, reach); the skin's shadow is then
@@ -435,12 +452,13 @@ def skin_overlap(x_e, x_l, kappa, s_phi, c):
     return dr.clip(m - 0.5 * m * m * s_phi / dr.maximum(c, TINY), 0.0, x_l)
 
 
-def lambda_skin(kd_skin, skin_color, alpha_l, l_z):
+def lambda_skin(kd_skin: Float, skin_color: Spectrum, alpha_l: Float,
+                l_z: Float) -> Spectrum:
     """(1 - alpha(L)) K_skin C_s L.z / pi: Lambertian skin under the hair's shadow."""
     return skin_color * ((1.0 - alpha_l) * kd_skin * dr.maximum(l_z, 0.0) * INV_PI)
 
 
-def blend(alpha_e, hair, skin):
+def blend(alpha_e: Float, hair: Spectrum, skin: Spectrum) -> Spectrum:
     """alpha(E) lambda_hair + (1 - alpha(E)) lambda_skin."""
     return hair * alpha_e + skin * (1.0 - alpha_e)
 
@@ -451,7 +469,7 @@ def blend(alpha_e, hair, skin):
 
 
 
-def horizon_arc(c_tl, s_tl, t_z):
+def horizon_arc(c_tl: Float, s_tl: Float, t_z: Float) -> Float:
     """phi_max in [0, pi]: on the cone of directions L with T.L = c_tl (|T x L| = s_tl),
     L.z = mu + rho cos(phi) with mu = c_tl T.z, rho = s_tl sqrt(1 - T.z^2) (phi about T,
     from the skin normal's side), so the cone is above the skin for |phi| < phi_max."""
@@ -463,7 +481,8 @@ def horizon_arc(c_tl, s_tl, t_z):
     return dr.acos(cos_max)
 
 
-def sample_cone(e, t, p, u_r, u_a, u_phi):
+def sample_cone(e: Vector, t: Vector, p: Float, u_r: Float, u_a: Float,
+                u_phi: Float) -> tuple[Vector, Mask]:
     """Sample L around the mirror cone of E: offset beta ~ cos^p, azimuth uniform over
     the part of the cone above the skin.
 
@@ -499,7 +518,7 @@ def sample_cone(e, t, p, u_r, u_a, u_phi):
     return l, valid
 
 
-def cone_pdf(geo, p, t_z):
+def cone_pdf(geo: HairGeometry, p: Float, t_z: Float) -> Float:
     """Solid-angle density of ``sample_cone``: cos^p(beta) / (2 phi_max B(p) |T x L|)
     above the skin, phi_max the cone's arc there (:func:`horizon_arc`)."""
     phi_max = horizon_arc(geo.c_tl, geo.s_tl, t_z)
@@ -508,7 +527,7 @@ def cone_pdf(geo, p, t_z):
         geo.s_tl, EPS)
 
 
-def coordinate_system(n):
+def coordinate_system(n: Vector) -> tuple[Vector, Vector]:
     """Two unit vectors orthogonal to unit n and to each other (Duff et al. 2017)."""
     sign = dr.select(n.z >= 0.0, 1.0, -1.0)
     a = -1.0 / (sign + n.z)
@@ -518,7 +537,7 @@ def coordinate_system(n):
             vec(b, sign + n.y * n.y * a, -n.y))
 
 
-def square_to_cosine_hemisphere(u):
+def square_to_cosine_hemisphere(u: Point2) -> Vector:
     """Cosine-weighted direction on the upper hemisphere (Malley: r = sqrt(u.x))."""
     r = dr.sqrt(u.x)
     s, c = dr.sincos(2.0 * math.pi * u.y)
@@ -531,9 +550,36 @@ def square_to_cosine_hemisphere(u):
 
 
 
-Spectrum = Any   # a Dr.Jit spectrum (mi.UnpolarizedSpectrum) or a Python float
-Float = Any      # a Dr.Jit float (mi.Float) or a Python float
-Vector = Any     # a Dr.Jit 3-vector in the local shading frame
+
+
+class Share(Protocol):
+    """What ``FurParams.hybrid`` holds (fakefur_mi.model.split.HybridShare, which the
+    core does not import): the fake fur's density along a direction from the skin, and
+    the full coat's."""
+    @property
+    def fake(self) -> Callable[[Vector], Float]: ...
+    @property
+    def density(self) -> Float: ...
+
+
+@dataclass(eq=False, slots=True)
+class LayerEnd:
+    """The fur layer at one end of a chord, or where a chord meets its hair
+    (fakefur_mi.model.layer.layer_chord): the coat's parameters there and, where they are
+    known, the frame and the height."""
+    density: Float
+    hair_area: Float
+    length: Float
+    radius_base: Float
+    radius_tip: Float
+    spread: Float                 # S, the layer's top area over the skin's under it
+    kappa_t: Float                # the skin's normal curvature along the hair (0: flat)
+    divergence: Optional[Float] = None  # the hair field's (hair_field_spread), or None
+    n: Optional[Vector] = None    # the skin's normal (world space, or the hair's frame)
+    t: Optional[Vector] = None    # the hairs' roots' direction
+    t_e: Optional[Vector] = None  # the hairs' direction where the chord meets them
+    z: Optional[Float] = None     # the height above the skin there
+    top: Optional[Float] = None   # the layer's top there
 
 
 @dataclass(eq=False, slots=True)
@@ -575,10 +621,10 @@ class FurParams:
     multiple_scattering: bool = False
     # curved skin (fakefur_mi.model.curved): (k_xx, k_xy, k_yy), the shape operator in
     # the shading frame, and the hair field's divergence delta
-    curvature: Optional[tuple] = None
+    curvature: Optional[tuple[Float, Float, Float]] = None
     divergence: Optional[Float] = None
     # the coat split with strands (fakefur_mi.model.split.HybridShare)
-    hybrid: Optional[Any] = None
+    hybrid: Optional[Share] = None
     # where a chord through the layer meets its hair: [(probability, LayerEnd)]
     # (fakefur_mi.model.layer.layer_chord), on the fur layer's outline only
-    layer_hairs: Optional[list] = None
+    layer_hairs: Optional[list[tuple[Float, LayerEnd]]] = None

@@ -5,12 +5,14 @@ most at grazing, and straight hairs climb away from the skin
 (docs/MODEL.md, "Curved skin" and "The hair field's divergence").
 """
 
+from __future__ import annotations
+
 import drjit as dr
 
-from .core import EPS, LAYER_TZ_MIN, TINY, hair_sine, layer_taper
+from .core import EPS, Float, FurParams, LAYER_TZ_MIN, TINY, Vector, hair_sine, layer_taper
 
 
-def normal_curvature(v, k):
+def normal_curvature(v: Vector, k: tuple[Float, Float, Float]) -> Float:
     """The skin's curvature along the direction of v's tangential part: k = (k_xx, k_xy,
     k_yy), the shape operator in the shading frame (> 0 where the skin is convex);
     along N, where that direction is undefined, the mean curvature."""
@@ -30,7 +32,7 @@ CURVED_NODES = ((0.03376524289842403, 0.08566224618958514),
                 (0.9662347571015759, 0.08566224618958514))
 
 
-def rise(c, kappa, d):
+def rise(c: Float, kappa: Float, d: Float) -> Float:
     """How far a straight line from the skin at cos c to N climbs: the distance along
     it at which it is d above skin whose normal section has curvature kappa >= 0
     (d (2 + kappa d) / (c + sqrt(c^2 + kappa d (2 + kappa d))); d / c on flat skin)."""
@@ -38,14 +40,14 @@ def rise(c, kappa, d):
     return d * (2.0 + kd) / (c + dr.sqrt(c * c + kd * (2.0 + kd)))
 
 
-def height(c, kappa, s):
+def height(c: Float, kappa: Float, s: Float) -> Float:
     """The height above that skin after a distance s along the line (inverse of rise)."""
     ks = kappa * s
     return s * (2.0 * c + ks) / (dr.sqrt(dr.square(1.0 + ks * c) + ks * ks * (1.0 - c * c))
                                  + 1.0)
 
 
-def hair_field_spread(divergence, along):
+def hair_field_spread(divergence: Float, along: Float) -> Float:
     """The density of the hairs a distance ``along`` from their roots over a skin
     point, as a share of the roots' own: max(1 - delta along, 0), delta = div T_t, the
     surface divergence of the tangential part of the hair direction at the point
@@ -56,7 +58,7 @@ def hair_field_spread(divergence, along):
     return dr.maximum(1.0 - divergence * along, 0.0)
 
 
-def curved_path(v, p):
+def curved_path(v: Vector, p: FurParams) -> tuple[Float, list[tuple[Float, Float]]]:
     """x(V) over curved skin: the expected number of hairs that the straight path from the
     skin along V meets before it leaves the layer (docs/MODEL.md, "Curved skin").
 
@@ -82,6 +84,7 @@ def curved_path(v, p):
     of x(V) (:func:`curved_coverage` sums them; the hybrid weighs the roots under the
     path with them, fakefur_mi.hybrid)."""
     k = p.curvature
+    assert k is not None, 'over curved skin only (p.curvature)'
     t = p.tangent
     c = dr.maximum(v.z, TINY)
     tz = dr.maximum(t.z, LAYER_TZ_MIN)
@@ -130,7 +133,7 @@ def curved_path(v, p):
     return kappa, nodes
 
 
-def curved_coverage(v, p):
+def curved_coverage(v: Vector, p: FurParams) -> Float:
     """x(V) over curved skin: the expected number of hairs that the straight path from the
     skin along V meets before it leaves the layer (docs/MODEL.md, "Curved skin";
     :func:`curved_path` has the geometry and its quadrature)."""
@@ -141,10 +144,10 @@ def curved_coverage(v, p):
     return x
 
 
-def hair_curvature(p):
+def hair_curvature(p: FurParams) -> Float:
     """kappa_t of the coat ``p``: the skin's normal curvature along its hair, >= 0 (0
     where ``p`` has no curvature: flat skin)."""
     k = p.curvature
     if k is None:
-        return 0.0 * p.length
+        return 0.0 * p.length  # type: ignore[operator]  # p.length is given with k
     return dr.maximum(normal_curvature(p.tangent, k), 0.0)

@@ -5,11 +5,14 @@ that the hair scatters K_d C_h + K_s C_p of the light into the whole sphere: the
 of the strand references and of the fur layer's outline (docs/MODEL.md).
 """
 
+from __future__ import annotations
+
 import math
 
 import drjit as dr
 
-from .core import INV_PI, coordinate_system, log1p
+from .core import (Float, HairGeometry, INV_PI, Mask, Point2, Spectrum, Vector,
+                   coordinate_system, log1p)
 
 
 # I0's series holds to float32 precision below this argument; above it the
@@ -23,7 +26,7 @@ I0_TERMS = 16
 LOG_2PI = math.log(2.0 * math.pi)
 
 
-def bessel_i0(x):
+def bessel_i0(x: Float) -> Float:
     """I_0(x), the modified Bessel function, by its series (x <= I0_SERIES_MAX)."""
     q = 0.25 * x * x
     term = x * 0.0 + 1.0
@@ -34,7 +37,7 @@ def bessel_i0(x):
     return total
 
 
-def log_bessel_i0_scaled(x):
+def log_bessel_i0_scaled(x: Float) -> Float:
     """log I_0(x) - x for x >= 0: the series below I0_SERIES_MAX, above it the
     asymptotic expansion -log(2 pi x)/2 + log(1 + 1/(8x) + 9/(128x^2) + 225/(3072x^3))
     (relative error < 1e-5 at x = 12)."""
@@ -47,13 +50,14 @@ def log_bessel_i0_scaled(x):
     return dr.select(big, asym, dr.log(bessel_i0(xs)) - xs)
 
 
-def fibre_variance(p):
+def fibre_variance(p: Float) -> Float:
     """v = 1/p: the longitudinal variance of a cos^p lobe (cos^p x ~ exp(-p x^2 / 2)),
     kept in [1e-4, 1e4] (p = 0: a uniform lobe)."""
     return 1.0 / dr.clip(p, 1e-4, 1e4)
 
 
-def longitudinal_lobe(c_te, s_te, c_tl, s_tl, v):
+def longitudinal_lobe(c_te: Float, s_te: Float, c_tl: Float, s_tl: Float,
+                      v: Float) -> Float:
     """d'Eon et al. (2011)'s M_v(theta_E, theta_L), sin theta = T.V, cos theta = |T x V|:
 
         M = exp(-sin_E sin_L / v) I_0(cos_E cos_L / v) / (2 v sinh(1/v))
@@ -78,7 +82,8 @@ def longitudinal_lobe(c_te, s_te, c_tl, s_tl, v):
     return dr.select(small, dr.exp(dr.minimum(log_m, 80.0)), m_big)
 
 
-def psi_fibre(kd, hair_color, ks, specular_color, p, geo):
+def psi_fibre(kd: Float, hair_color: Spectrum, ks: Float, specular_color: Spectrum,
+              p: Float, geo: HairGeometry) -> tuple[Spectrum, Spectrum]:
     """The reference hair as a fibre that scatters into the whole sphere (no cosine):
     its integral over all L is K_d C_h + K_s C_p for every E (times f_dir <= 1)."""
     diffuse = kd * hair_color * geo.s_tl * (INV_PI * INV_PI)
@@ -87,7 +92,8 @@ def psi_fibre(kd, hair_color, ks, specular_color, p, geo):
     return diffuse, specular
 
 
-def sample_longitudinal(c_te, s_te, v, u1, u2):
+def sample_longitudinal(c_te: Float, s_te: Float, v: Float, u1: Float,
+                        u2: Float) -> tuple[Float, Float]:
     """(sin theta_L, cos theta_L) drawn exactly from M_v(theta_E, .) cos theta_L: a
     von Mises-Fisher direction of concentration 1/v about the mirror direction, of
     which M is the longitude's density (d'Eon et al. 2011; pbrt-v4's sampling)."""
@@ -98,7 +104,8 @@ def sample_longitudinal(c_te, s_te, v, u1, u2):
     return sin_l, dr.sqrt(dr.maximum(1.0 - sin_l * sin_l, 0.0))
 
 
-def fibre_specular_probability(kd, hair_color, ks, specular_color):
+def fibre_specular_probability(kd: Float, hair_color: Spectrum, ks: Float,
+                               specular_color: Spectrum) -> Float:
     """Probability of sampling the fibre's highlight lobe rather than the uniform sphere:
     the lobes' albedos, K_s C_p and K_d C_h (colour means)."""
     w_s = ks * dr.mean(specular_color)
@@ -106,13 +113,14 @@ def fibre_specular_probability(kd, hair_color, ks, specular_color):
     return dr.select(total > 0.0, w_s / dr.select(total > 0.0, total, 1.0), 0.5)
 
 
-def fibre_pdf(geo, p, p_spec):
+def fibre_pdf(geo: HairGeometry, p: Float, p_spec: Float) -> Float:
     """Density of ``sample_fibre``: (1 - p_spec) / (4 pi) + p_spec M_v / (2 pi)."""
     m = longitudinal_lobe(geo.c_te, geo.s_te, geo.c_tl, geo.s_tl, fibre_variance(p))
     return (1.0 - p_spec) * (0.25 * INV_PI) + p_spec * m * (0.5 * INV_PI)
 
 
-def sample_fibre(e, t, p, p_spec, sample1, sample2):
+def sample_fibre(e: Vector, t: Vector, p: Float, p_spec: Float, sample1: Float,
+                 sample2: Point2) -> tuple[Vector, Mask]:
     """L from the fibre's mixture: the highlight's longitude exactly (sample2) and a
     uniform azimuth about T (sample1, rescaled), or a uniform direction on the sphere.
     Returns (L, glossy)."""

@@ -5,23 +5,27 @@ fibre medium of the coat's hairs (docs/MODEL.md, "The fur layer past the skin" a
 "The hair met"): the ``fakefur_shell`` BSDF calls these.
 """
 
+from __future__ import annotations
+
 import dataclasses
-from typing import Any, Optional
+from typing import Callable, Optional
 
 import drjit as dr
 
-from .core import EPS, LAYER_TZ_MIN, TINY, expm1, layer_taper, opacity
+from .core import (EPS, Float, LAYER_TZ_MIN, LayerEnd, Mask, TINY, Vector, expm1, layer_taper,
+                   opacity)
 from .curved import hair_field_spread, height, normal_curvature, rise
 from .multiple import quadrature
 
 
-def layer_height(length, t_z):
+def layer_height(length: Float, t_z: Float) -> Float:
     """h = l max(T_z, z_min): the height of the layer that straight hairs of length l
     along T fill, standing on the skin."""
     return length * dr.maximum(t_z, LAYER_TZ_MIN)
 
 
-def layer_extinction(w, t, density, area, length):
+def layer_extinction(w: Vector, t: Vector, density: Float, area: Float,
+                     length: Float) -> Float:
     """sigma(w) = D A_h |w x T| / h: the expected number of hairs a straight path
     along w meets per unit length in the layer (D/h roots per unit volume, each
     showing A_h |w x T| to the path). Crossing the layer, sigma h / w.z = x(w), the
@@ -29,14 +33,14 @@ def layer_extinction(w, t, density, area, length):
     return density * area * dr.norm(dr.cross(w, t)) / layer_height(length, t.z)
 
 
-def layer_spread(spread, z):
+def layer_spread(spread: Float, z: Float) -> Float:
     """1 / (1 + (S - 1) z): how the hairs thin out with the height fraction z over a
     curved skin, S the ratio of the layer's top area to the skin's under it (1 on flat
     skin; (1 + h/R)^2 over a sphere of radius R)."""
     return 1.0 / dr.maximum(1.0 + (spread - 1.0) * z, 1e-3)
 
 
-def rotate(v, k, angle):
+def rotate(v: Vector, k: Vector, angle: Float) -> Vector:
     """v turned by ``angle`` about the unit axis k (Rodrigues)."""
     s, c = dr.sincos(angle)
     return v * c + dr.cross(k, v) * s + k * (dr.dot(k, v) * (1.0 - c))
@@ -53,26 +57,7 @@ LAYER_NODES = ((0.0694318442029737, 0.1739274225687269),
 SHADOW_NODES = ((0.21132486540518713, 0.5), (0.7886751345948129, 0.5))
 
 
-@dataclasses.dataclass(eq=False, slots=True)
-class LayerEnd:
-    """The layer at one end of a chord, or where a chord meets its hair: the coat's
-    parameters there and, where they are known, the frame and the height."""
-    density: Any
-    hair_area: Any
-    length: Any
-    radius_base: Any
-    radius_tip: Any
-    spread: Any                   # S, the layer's top area over the skin's under it
-    kappa_t: Any                  # the skin's normal curvature along the hair (0: flat)
-    divergence: Optional[Any] = None  # the hair field's (hair_field_spread), or None
-    n: Optional[Any] = None       # the skin's normal (world space, or the hair's frame)
-    t: Optional[Any] = None       # the hairs' roots' direction
-    t_e: Optional[Any] = None     # the hairs' direction where the chord meets them
-    z: Optional[Any] = None       # the height above the skin there
-    top: Optional[Any] = None     # the layer's top there
-
-
-def _chord_turn(a, b):
+def _chord_turn(a: LayerEnd, b: LayerEnd) -> tuple[Vector, Float, Mask]:
     """(k, turn, turning): the unit axis n_a x n_b about which the frame turns between
     a chord's ends, the angle, and whether it turns at all."""
     axis = dr.cross(a.n, b.n)
@@ -83,18 +68,19 @@ def _chord_turn(a, b):
     return k, turn, turning
 
 
-def _mix(a, b, f):
+def _mix(a: LayerEnd, b: LayerEnd, f: Float) -> LayerEnd:
     """The layer's parameters at the fraction f between the ends a and b, interpolated:
     a LayerEnd without n and t."""
     g = 1.0 - f
-    names = ('density', 'hair_area', 'length', 'radius_base', 'radius_tip', 'spread',
-             'kappa_t')
+    names: tuple[str, ...] = ('density', 'hair_area', 'length', 'radius_base', 'radius_tip',
+                              'spread', 'kappa_t')
     if a.divergence is not None:  # the coat gives both ends or neither
         names += ('divergence',)
     return LayerEnd(**{name: getattr(a, name) * g + getattr(b, name) * f for name in names})
 
 
-def _hairs_at(d, n, t, t_z, z, q, top):
+def _hairs_at(d: Vector, n: Vector, t: Vector, t_z: Float, z: Float, q: LayerEnd,
+              top: Float) -> tuple[Float, Vector, Vector]:
     """The hairs at height z over skin of normal n, their roots' direction's azimuth
     about n that of t and its elevation t_z, parameters q (a LayerEnd), the layer's top
     ``top`` (layer_top of them): (sigma, t_e, root), the extinction along d there (as
@@ -113,7 +99,8 @@ def _hairs_at(d, n, t, t_z, z, q, top):
     sin_e = dr.clip(tz / (1.0 + kappa * z) + climb, tz, 1.0)
     sin_d = dr.clip(t_z / (1.0 + kappa * z) + climb, -1.0, 1.0)
 
-    def towards(sin):  # the unit direction at elevation ``sin`` with the roots' azimuth
+    # the unit direction at elevation ``sin`` with the roots' azimuth
+    def towards(sin: Float) -> Vector:
         return dr.select(lying, n * sin + tan * dr.sqrt(dr.maximum(1.0 - sin * sin, 0.0)),
                          n * dr.sign(t_z))
 
@@ -126,11 +113,14 @@ def _hairs_at(d, n, t, t_z, z, q, top):
     return sigma, t_e, towards(t_z)
 
 
-def _chord_point(d, a, b, distance, turn_, f):
+def _chord_point(d: Vector, a: LayerEnd, b: LayerEnd, distance: Float,
+                 turn_: tuple[Vector, Float, Mask],
+                 f: float) -> tuple[Vector, Vector, Float, Float, LayerEnd, Float]:
     """The layer on the chord at the fraction f: (n, t, t_z, z, q, top), the normal
     there, the hairs' roots' direction (its azimuth; not unit), their elevation, the
     chord's height above the skin, the parameters there and the layer's top."""
     k, turn, turning = turn_
+    assert a.n is not None and a.t is not None and b.n is not None and b.t is not None
     g = 1.0 - f
     n = dr.normalize(rotate(a.n, k, f * turn) * g + rotate(b.n, k, -g * turn) * f)
     t = rotate(a.t, k, f * turn) * g + rotate(b.t, k, -g * turn) * f
@@ -147,7 +137,8 @@ def _chord_point(d, a, b, distance, turn_, f):
     return n, t, t_z, top - depth, q, top
 
 
-def layer_chord(d, a, b, distance):
+def layer_chord(d: Vector, a: LayerEnd, b: LayerEnd,
+                distance: Float) -> tuple[Float, list[tuple[Float, LayerEnd]]]:
     """(tau, hairs) for the straight chord of length ``distance`` along d (world, unit)
     from the layer's top at end ``a`` to its top at end ``b`` (LayerEnd's): its
     optical depth by 4-point Gauss-Legendre, and where a ray along it meets its first
@@ -182,14 +173,15 @@ def layer_chord(d, a, b, distance):
     return tau * distance, hairs
 
 
-def layer_top(length, t_z, kappa_t):
+def layer_top(length: Float, t_z: Float, kappa_t: Float) -> Float:
     """The fur layer's height: the tips of straight hairs of length l at elevation T_z
     (at least z_min) over skin of normal curvature kappa_t >= 0 along them (the flat
     l max(T_z, z_min) where kappa_t = 0)."""
     return height(dr.maximum(t_z, LAYER_TZ_MIN), kappa_t, length)
 
 
-def _line_over_skin(z, top, kappa, mu):
+def _line_over_skin(z: Float, top: Float, kappa: Float,
+                    mu: Float) -> tuple[Float, Float, Mask]:
     """(r0, s, meets): a straight line from height z in the layer of top ``top``, at
     cos mu to the normal, over skin whose normal section along it is a circle of radius
     R = 1/kappa (at most 1000 top: flat skin): r0 = R + z, its distance from the
@@ -206,7 +198,7 @@ def _line_over_skin(z, top, kappa, mu):
     return r0, out, meets
 
 
-def layer_shadow(l, r, kappa_l, hair_count):
+def layer_shadow(l: Vector, r: LayerEnd, kappa_l: Float, hair_count: Float) -> Float:
     """The layer's own shadow on the hair that a chord past the skin meets: the
     transmittance along L from the hair ``r`` (:func:`layer_chord`'s, in any frame with
     L), kappa_l >= 0 the skin's normal curvature along L.
@@ -241,7 +233,7 @@ def layer_shadow(l, r, kappa_l, hair_count):
     return dr.select(hit, 0.0, 1.0 - opacity(tau * out, hair_count))
 
 
-def layer_above(radius_base, radius_tip, z):
+def layer_above(radius_base: Float, radius_tip: Float, z: Float) -> Float:
     """The share of a hair's side-on area above the height fraction z of the layer,
     for the linear taper of :func:`layer_taper`: int_z^1 w(u) du / w_mean."""
     mean = 0.5 * (radius_base + radius_tip)
@@ -251,7 +243,8 @@ def layer_above(radius_base, radius_tip, z):
     return dr.select(ok, above / dr.select(ok, mean, 1.0), g)
 
 
-def layer_lost(t, hairs, hair_count, curvature=None):
+def layer_lost(t: Vector, hairs: list[tuple[Float, LayerEnd]], hair_count: Float,
+               curvature: Optional[tuple[Float, Float, Float]] = None) -> Float:
     """1 - R: the share of the light that the hair met in the layer scatters (as the
     white fibre) that single scattering loses, for the hair at the mean height of where
     the chord meets it (the ``hairs`` of :func:`layer_chord` and their probabilities,
@@ -283,7 +276,7 @@ def layer_lost(t, hairs, hair_count, curvature=None):
         norm = norm + wq * (s_up + s_down)
     # the hair at the chord's mean height (lost is nearly linear in it), with the
     # parameters there
-    def mean(f):
+    def mean(f: Callable[[LayerEnd], Float]) -> Float:
         return sum(w * f(hair) for w, hair in hairs)
 
     top = mean(lambda h: h.top)

@@ -5,14 +5,17 @@ geometry, and the geometric series of bounces that colours what it loses
 (docs/MODEL.md, "Multiple scattering").
 """
 
+from __future__ import annotations
+
 import math
+from typing import Optional
 
 import drjit as dr
 
 from .curved import height, normal_curvature, rise
-from .core import (EPS, INV_PI, LAYER_TZ_MIN, cos_power_integral, coverage, depth_shadow,
-                   f_surface, hair_sine, opacity, opacity_ratio, spread_exponent,
-                   spread_sine, spread_sine_gain)
+from .core import (EPS, Float, FurParams, INV_PI, LAYER_TZ_MIN, Spectrum, Vector,
+                   cos_power_integral, coverage, depth_shadow, f_surface, hair_sine, opacity,
+                   opacity_ratio, spread_exponent, spread_sine, spread_sine_gain)
 
 
 # Quadrature of the hemisphere: a product rule, Gauss-Legendre in z = cos(theta) (its
@@ -27,7 +30,7 @@ _GL_Z = ((-0.9324695142031521, 0.1713244923791704), (-0.6612093864662645, 0.3607
          (0.6612093864662645, 0.3607615730481386), (0.9324695142031521, 0.1713244923791704))
 
 
-def _quadrature_point(i, x, j):
+def _quadrature_point(i: int, x: float, j: int) -> tuple[float, float, float]:
     """Node x of z-row i (in [-1, 1]), azimuth j (rows staggered by half a step)."""
     z = 0.5 + 0.5 * x
     r = math.sqrt(1 - z * z)
@@ -39,7 +42,7 @@ MS_QUADRATURE = tuple((_quadrature_point(i, x, j), 0.5 * w / MS_AZIMUTHS)
                       for i, (x, w) in enumerate(_GL_Z) for j in range(MS_AZIMUTHS))
 
 
-def quadrature(t):
+def quadrature(t: Vector) -> list[tuple[Vector, float]]:
     """MS_QUADRATURE turned about the normal to the azimuth of ``t`` (the hair): the
     rule's directions then sit where they sit against the hair in every shading frame,
     so that what it integrates does not depend on the frame's x axis. ((q, weight)
@@ -69,7 +72,7 @@ MS_PHI_FLAT = ((0.0, 2.0),)
 MS_PHI_EDGE = ((-0.5773502691896257, 1.0), (0.5773502691896257, 1.0))
 
 
-def white_weights(p):
+def white_weights(p: FurParams) -> tuple[Float, Float]:
     """K_d^w, K_s^w: the hair's diffuse and highlight weights of the white coat (sum 1)."""
     k = p.kd + p.ks
     ok = k > 0.0
@@ -77,7 +80,7 @@ def white_weights(p):
     return dr.select(ok, p.kd * inv, 0.5), dr.select(ok, p.ks * inv, 0.5)
 
 
-def path_ratio(q, p):
+def path_ratio(q: Vector, p: FurParams) -> Optional[Float]:
     """Over curved skin (p.curvature), how much sooner the path from the skin along q
     leaves the layer than over flat skin: rise(q.z, kappa_q, top) q.z / top
     (:mod:`fakefur_mi.model.curved`), by which the rule's x(q) is scaled; None over flat
@@ -94,7 +97,7 @@ def path_ratio(q, p):
     return rise(c, kappa, top) * c / dr.maximum(top, 1e-30)
 
 
-def coat_quadrature(p, x_e):
+def coat_quadrature(p: FurParams, x_e: Float) -> tuple[Float, Float, Float, Float]:
     """(S, h_1, h_u, d_1): the white coat's integrals over the hemisphere of L
     (docs/MODEL.md, "Multiple scattering"), ``x_e`` the coat's x(E):
 
@@ -151,7 +154,7 @@ def coat_quadrature(p, x_e):
     return s_skin, h1_acc * inv_w, h_u, d1_acc * inv_w
 
 
-def coat_highlight(v, p, x_v):
+def coat_highlight(v: Vector, p: FurParams, x_v: Float) -> Float:
     """g_s(V) = int shadow(V, L) f_surf(L.z) psi_s(V, L) / (K_s C_p) dL: the white
     highlight's albedo as shadowed, over its cone (offset beta, azimuth above the
     horizon); shadow(V, L) at the hair's depth (``x_v`` = x(V), ``p.depth_shadow``) or
@@ -214,19 +217,22 @@ def coat_highlight(v, p, x_v):
     return total
 
 
-def multiple_scattering(e, l, p, alpha_e, x_e):
+def multiple_scattering(e: Vector, l: Vector, p: FurParams, alpha_e: Float,
+                        x_e: Float) -> Spectrum:
     """The light the single-scattering model misses, back as multiply scattered light:
     M(E) L.z / pi (:func:`multiple_scattering_albedo` times L.z / pi)."""
     return multiple_scattering_albedo(e, p, alpha_e, x_e) * (dr.maximum(l.z, 0.0) * INV_PI)
 
 
-def multiple_scattering_albedo(e, p, alpha_e, x_e):
+def multiple_scattering_albedo(e: Vector, p: FurParams, alpha_e: Float,
+                               x_e: Float) -> Spectrum:
     """M(E): the coat's albedo from the chain of bounces between hair and skin, less
     what the coat's single scattering returns (:func:`multiple_scattering_series`)."""
     return multiple_scattering_series(e, p, alpha_e, x_e)[0]
 
 
-def multiple_scattering_series(e, p, alpha_e, x_e):
+def multiple_scattering_series(e: Vector, p: FurParams, alpha_e: Float,
+                               x_e: Float) -> tuple[Spectrum, Spectrum]:
     """(M(E), 1 - E(E)): the multiple-scattering albedo and what the white coat's single
     scattering loses, whose ratio colours the light that the fur layer's single
     scattering loses (``alpha_e``, ``x_e``: alpha(E) and x(E)).
@@ -263,7 +269,8 @@ def multiple_scattering_series(e, p, alpha_e, x_e):
     return dr.maximum(alpha_e * at_hair + (1.0 - alpha_e) * at_skin, 0.0), lost
 
 
-def bounce_deficits(a_h, a_s, h, s_skin):
+def bounce_deficits(a_h: Spectrum, a_s: Spectrum, h: Float,
+                    s_skin: Float) -> tuple[Spectrum, Spectrum]:
     """(1 - R_H, 1 - R_K) of the chain of bounces between hair and skin: an event at a
     hair (albedo a_h) sends half its light up, which leaves the coat with the white
     hair's escape h, and half down, which reaches the skin with the same h; the rest
@@ -282,7 +289,7 @@ def bounce_deficits(a_h, a_s, h, s_skin):
     return u_h, u_k
 
 
-def hair_loss_colour(e, p):
+def hair_loss_colour(e: Vector, p: FurParams) -> Spectrum:
     """The colour of the light that single scattering loses at a hair seen from E:
     M(E) / (1 - E(E)) with alpha(E) = 1 (:func:`multiple_scattering_series`), in
     [0, 1]; 1 for the white coat. The fur layer's outline, where the ray meets a hair,

@@ -1,7 +1,10 @@
 """The coat split with strands (fakefur_mi.hybrid): the fake fur's share of the density."""
 
+from __future__ import annotations
+
 import dataclasses
 from typing import Any, Callable
+from .core import Float, FurParams
 
 
 @dataclasses.dataclass(eq=False, slots=True)
@@ -12,6 +15,6 @@ class HybridShare:
     density: Any
 
 
-def with_density(p, density):
+def with_density(p: FurParams, density: Float) -> FurParams:
     """A copy of the coat ``p`` (a FurParams) with another density."""
     return dataclasses.replace(p, density=density)

@@ -64,14 +64,19 @@ longitudinal lobe, drawn exactly, in proportion to the two lobes' albedos.
         'bsdf': {'type': 'fakefur_strand', 'tangents': 'strands_tangents.npy', 'kd': 0.5}
 """
 
+from __future__ import annotations
+
 import math
 import os
+from types import ModuleType
+from typing import Any, Sequence
 
 import drjit as dr
-import mitsuba as mi
 import numpy as np
 
-from . import variant_class
+import mitsuba as mi
+
+from . import PluginBase, variant_class
 from .fakefur import color_texture, float_texture
 from ..model import coat, fibre
 from ..model.core import FurParams, HairGeometry, reference_tangent
@@ -81,11 +86,11 @@ STRAND_FLOATS = ('kd', 'ks', 'exponent', 'reflect', 'transmit')
 NORMALIZATIONS = ('goldman', 'fibre')
 
 
-class FakeFurStrandBSDF:
+class FakeFurStrandBSDF(PluginBase):
     """The methods of the ``fakefur_strand`` BSDF; :func:`make_strand_class` makes them
     a subclass of the active variant's ``mi.BSDF``."""
 
-    def __init__(self, props):
+    def __init__(self, props: mi.Properties) -> None:
         mi.BSDF.__init__(self, props)
         self.m_textures = {name: color_texture(mi, props, name)
                            for name in ('hair_color', 'specular_color')}
@@ -114,24 +119,25 @@ class FakeFurStrandBSDF:
         self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
 
     @property
-    def normalization(self):
+    def normalization(self) -> str:
         """The hair's normalisation: ``goldman`` or ``fibre``."""
         return self.m_normalization
 
-    def traverse(self, callback):
+    def traverse(self, callback: mi.TraversalCallback) -> None:
         for name, tex in self.m_textures.items():
             callback.put(name, tex, mi.ParamFlags.Differentiable)
 
-    def parameters_changed(self, keys=[]):
+    def parameters_changed(self, keys: Sequence[str] = ()) -> None:
         pass
 
-    def _tangent(self, si, active):
+    def _tangent(self, si: mi.SurfaceInteraction3f, active: mi.Bool) -> mi.Vector3f:
         """The strand's world-space direction."""
         if mi.Float is float:  # scalar variants: one lane, a Python index
             return mi.Vector3f(*(float(c) for c in self.m_tangents[si.prim_index]))
         return dr.gather(mi.Vector3f, self.m_tangents, si.prim_index, active)
 
-    def _lobes(self, ctx, si, wo, active):
+    def _lobes(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+               active: mi.Bool) -> tuple[mi.UnpolarizedSpectrum, mi.UnpolarizedSpectrum]:
         tx = self.m_textures
         t_world = self._tangent(si, active)
         t = reference_tangent(si.to_local(t_world))
@@ -145,7 +151,8 @@ class FakeFurStrandBSDF:
         p.specular_color = tx['specular_color'].eval(si, active)
         return coat.hair_lobes(p, t, e, l, self.m_normalization == 'fibre')
 
-    def eval(self, ctx, si, wo, active=True):
+    def eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+             active: mi.Bool = True) -> mi.UnpolarizedSpectrum:
         diffuse, glossy = self._lobes(ctx, si, wo, active)
         value = dr.zeros(mi.UnpolarizedSpectrum)
         if ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0):
@@ -154,7 +161,8 @@ class FakeFurStrandBSDF:
             value += glossy
         return dr.select(active, value, 0.0)
 
-    def _frame(self, ctx, si, active):
+    def _frame(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f,
+               active: mi.Bool) -> tuple[mi.Vector3f, mi.Float, mi.Float]:
         """(E, T, p, p_spec) of the fibre: E the camera side in the transport mode."""
         tx = self.m_textures
         t_world = self._tangent(si, active)
@@ -165,7 +173,8 @@ class FakeFurStrandBSDF:
             tx['ks'].eval_1(si, active), tx['specular_color'].eval(si, active))
         return t, p, p_spec
 
-    def pdf(self, ctx, si, wo, active=True):
+    def pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+            active: mi.Bool = True) -> mi.Float:
         if self.m_normalization != 'fibre':
             return dr.select(active, mi.Float(1.0 / (4.0 * math.pi)), 0.0)
         # the density samples the lobe about si.wi, in either transport mode
@@ -173,10 +182,13 @@ class FakeFurStrandBSDF:
         geo = HairGeometry(t, wo, si.wi)
         return dr.select(active, fibre.fibre_pdf(geo, p, p_spec), 0.0)
 
-    def eval_pdf(self, ctx, si, wo, active=True):
+    def eval_pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                 active: mi.Bool = True) -> tuple[mi.UnpolarizedSpectrum, mi.Float]:
         return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
 
-    def sample(self, ctx, si, sample1, sample2, active=True):
+    def sample(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, sample1: mi.Float,
+               sample2: mi.Point2f,
+               active: mi.Bool = True) -> tuple[mi.BSDFSample3f, mi.UnpolarizedSpectrum]:
         sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
         bs = dr.zeros(mi.BSDFSample3f)
         if self.m_normalization == 'fibre':
@@ -199,15 +211,15 @@ class FakeFurStrandBSDF:
         value = self.eval(ctx, si, bs.wo, active)
         return bs, dr.select(active, value / dr.select(active, bs.pdf, 1.0), 0.0)
 
-    def to_string(self):
+    def to_string(self) -> str:
         return (f'FakeFurStrand[strands = {self.m_count}, '
                 f'normalization = {self.m_normalization}, '
                 + ', '.join(f'{k} = {v}' for k, v in self.m_textures.items()) + ']')
 
 
-def make_strand_class(mi):
+def make_strand_class(mi: ModuleType) -> type:
     """The ``fakefur_strand`` BSDF class for the active Mitsuba variant."""
-    cls = variant_class(mi.BSDF, FakeFurStrandBSDF, 'FakeFurStrand')
+    cls: Any = variant_class(mi.BSDF, FakeFurStrandBSDF, 'FakeFurStrand')
     sides = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
     cls.FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission
                          | sides)

@@ -9,7 +9,7 @@ A crowd's coats under one fakefur coat (:monosp:`fakefur_herd`)
  * - count
    - |int|
    - The crowd's dogs: the grid they stand on and their placements follow it
-     (:py:func:`fakefur_mi.crowd.layout`).
+     (:py:func:`fakefur_mi.plugins.fakefur_herd.layout`).
  * - seed
    - |int|
    - The layout's seed. (Default: 0)
@@ -66,15 +66,19 @@ dog moved by hand keeps the coat of its cell.
         'tangent': {'type': 'fakefur_herd', 'count': 101, 'channel': 'tangent'}
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Any, Sequence, Union
 
 import drjit as dr
 import numpy as np
 
 import mitsuba as mi
 
-from .bsdfs import variant_class
+from . import PluginBase, variant_class
 
 CELL = 36.0         # each dog in a square cell: the Dachshund is 28.2 long, any yaw fits
 JITTER = 3.5        # how far a dog may stand from its cell's centre (14.1 + 3.5 < 18)
@@ -113,19 +117,19 @@ class Dog:
     tint: float         # the dog's own shade of its colouring (its hair times this)
 
 
-def grid(count):
+def grid(count: int) -> tuple[int, int]:
     """(columns, rows) of the field for ``count`` dogs."""
     cols = max(1, int(math.ceil(math.sqrt(count * ASPECT))))
     return cols, int(math.ceil(count / cols))
 
 
-def shade(k):
+def shade(k: int) -> float:
     """The brightness of the k-th dog of a colouring: 13 levels 0.055 apart (1 down to
     0.34; none above 1, where a light coat's red would clip), in a scrambled order."""
     return 1.0 - 0.055 * ((5 * k) % 13)
 
 
-def layout(count, seed=0):
+def layout(count: int, seed: int = 0) -> list[Dog]:
     """The dogs of a crowd of ``count``: dog i in cell (i % columns, i // columns),
     centred on the origin, odd rows shifted by half a cell, a little off its cell's
     centre, at a yaw of its own, with
@@ -152,12 +156,12 @@ def layout(count, seed=0):
     return dogs
 
 
-def srgb8(c):
-    from .params import srgb8_to_linear
+def srgb8(c: Sequence[int]) -> tuple[float, ...]:
+    from ..params import srgb8_to_linear
     return tuple(float(v) for v in srgb8_to_linear(*c))
 
 
-def coat_colours(dog):
+def coat_colours(dog: Dog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(hair, skin, pattern hair, pattern skin) in linear RGB: the pattern's colours are
     what its mask blends towards (light for dapple, dark for brindle, white over pink
     for piebald; the base colours again for solid)."""
@@ -172,19 +176,20 @@ def coat_colours(dog):
     return hair, skin, hair, skin
 
 
-def noise_offset(dog):
+def noise_offset(dog: Dog) -> np.ndarray:
     """Where the dog's pattern lies in the noise: a shift of its own, from its seed."""
     return np.random.default_rng(dog.seed).uniform(0.0, 256.0, 3) + NOISE_OFFSET
 
 
 # -- the pattern, as plain Dr.Jit arithmetic (tests/test_crowd.py has a numpy twin) --
 
-def _u32(x):
+def _u32(x: Union[int, mi.UInt32]) -> Union[int, mi.UInt32]:
     """x wrapped to 32 bits: Dr.Jit's UInt32 wraps by itself, a Python int does not."""
     return x & 0xFFFFFFFF if isinstance(x, int) else x
 
 
-def lattice_hash(ix, iy, iz):
+def lattice_hash(ix: Union[int, mi.UInt32], iy: Union[int, mi.UInt32],
+                 iz: Union[int, mi.UInt32]) -> mi.Float:
     """A value in [0, 1) for integer lattice coordinates (UInt32 or int): a
     multiply-xorshift hash."""
     h = _u32(_u32(ix * 73856093) ^ _u32(iy * 19349663) ^ _u32(iz * 83492791))
@@ -193,7 +198,7 @@ def lattice_hash(ix, iy, iz):
     return (h & 0xFFFFFF) * (1.0 / 16777216.0)
 
 
-def value_noise(x, y, z):
+def value_noise(x: mi.Float, y: mi.Float, z: mi.Float) -> mi.Float:
     """Smooth value noise in [0, 1]: the lattice hash interpolated with smoothstep."""
     fx, fy, fz = dr.floor(x), dr.floor(y), dr.floor(z)
     tx, ty, tz = x - fx, y - fy, z - fz
@@ -210,16 +215,16 @@ def value_noise(x, y, z):
     return acc
 
 
-def _smoothstep(a, b, x):
+def _smoothstep(a: float, b: float, x: mi.Float) -> mi.Float:
     t = dr.clip((x - a) / (b - a), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
 
-def pattern_mask(q, pattern, offset):
+def pattern_mask(q: mi.Vector3f, pattern: mi.Float, offset: mi.Vector3f) -> mi.Float:
     """How much of the pattern's colour a point takes, in [0, 1]: q the point in the
     dog's frame (x nose to tail, y up), ``pattern`` its index in PATTERNS, ``offset`` the
     dog's own shift of the noise (its seed)."""
-    def noise(freq):
+    def noise(freq: float) -> mi.Float:
         return value_noise(q.x * freq + offset.x, q.y * freq + offset.y,
                            q.z * freq + offset.z)
     dapple = _smoothstep(0.58, 0.66, noise(0.55))
@@ -230,7 +235,7 @@ def pattern_mask(q, pattern, offset):
                                dr.select(pattern == 3, piebald, 0.0)))
 
 
-def thinning(q):
+def thinning(q: mi.Vector3f) -> mi.Float:
     """The coat's density against its full D in the dog's frame: THIN at the paws,
     rising to 1 at the belly line."""
     return THIN + (1.0 - THIN) * _smoothstep(BELLY_Y[0], BELLY_Y[1], q.y)
@@ -238,10 +243,10 @@ def thinning(q):
 
 # -- the texture --------------------------------------------------------------
 
-class FakeFurHerdTexture:
+class FakeFurHerdTexture(PluginBase):
     """The methods of the ``fakefur_herd`` texture (see the module's doc)."""
 
-    def __init__(self, props):
+    def __init__(self, props: mi.Properties) -> None:
         mi.Texture.__init__(self, props)
         self.m_count = int(props.get('count'))
         self.m_seed = int(props.get('seed', 0))
@@ -273,23 +278,23 @@ class FakeFurHerdTexture:
         self.m_tangent = (mi.load_dict({'type': 'mesh_attribute', 'name': 'vertex_hair'})
                           if self.m_channel == 'tangent' else None)
 
-    def _spectra(self, rgbs):
+    def _spectra(self, rgbs: Sequence[np.ndarray]) -> list[Any]:
         """Per-dog colours: linear RGB in RGB variants, luminance in mono, the sRGB
         model's coefficients (Jakob and Hanika 2019) in spectral variants."""
-        rgbs = np.asarray(rgbs, np.float64)
+        c3 = np.asarray(rgbs, np.float64)
         if mi.is_spectral:
-            rgbs = np.array([list(mi.srgb_model_fetch(mi.ScalarColor3f(*c))) for c in rgbs])
+            c3 = np.array([list(mi.srgb_model_fetch(mi.ScalarColor3f(*c))) for c in c3])
         elif mi.is_monochromatic:
-            rgbs = rgbs @ np.array([0.2126, 0.7152, 0.0722])[:, None]
-        cols = rgbs.reshape(len(rgbs), -1).T
+            c3 = c3 @ np.array([0.2126, 0.7152, 0.0722])[:, None]
+        cols = c3.reshape(len(c3), -1).T
         return [c if self.m_scalar else mi.Float(c.astype(np.float32)) for c in cols]
 
-    def _take(self, values, index, active):
+    def _take(self, values: Any, index: mi.UInt32, active: mi.Bool) -> mi.Float:
         if self.m_scalar:
             return float(values[int(index)])
         return dr.gather(mi.Float, values, index, active)
 
-    def _dog(self, p, active):
+    def _dog(self, p: mi.Point3f, active: mi.Bool) -> tuple[mi.UInt32, mi.Vector3f]:
         """(index, the point in the dog's frame) of the dog whose cell holds p."""
         r = dr.clip(dr.floor(p.z / CELL + 0.5 * self.m_rows), 0, self.m_rows - 1)
         shift = 0.5 * (r - 2.0 * dr.floor(0.5 * r))  # odd rows: half a cell along x
@@ -302,14 +307,15 @@ class FakeFurHerdTexture:
         # world = R_y(yaw) local: local = R_y(-yaw) (p - centre)
         return index, mi.Vector3f(cs * dx - sn * dz, p.y, sn * dx + cs * dz)
 
-    def _mask(self, si, active):
+    def _mask(self, si: mi.SurfaceInteraction3f,
+              active: mi.Bool) -> tuple[mi.UInt32, mi.Vector3f, mi.Float]:
         index, q = self._dog(si.p, active)
         a = self.m_arrays
         offset = mi.Vector3f(*(self._take(a[k], index, active) for k in ('ox', 'oy', 'oz')))
         pattern = self._take(a['pattern'], index, active)
         return index, q, pattern_mask(q, pattern, offset)
 
-    def eval(self, si, active=True):
+    def eval(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True) -> mi.UnpolarizedSpectrum:
         if self.m_channel in ('density', 'tangent'):
             return mi.Color3f(self.eval_3(si, active)) if self.m_channel == 'tangent' \
                 else mi.Color3f(self.eval_1(si, active))
@@ -320,11 +326,11 @@ class FakeFurHerdTexture:
             return mi.srgb_model_eval(mi.Color3f(*mixed), si.wavelengths)
         return mi.UnpolarizedSpectrum(mixed[0]) if mi.is_monochromatic else mi.Color3f(*mixed)
 
-    def eval_1(self, si, active=True):
+    def eval_1(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True) -> mi.Float:
         _, q = self._dog(si.p, active)
         return self.m_density * thinning(q)
 
-    def eval_3(self, si, active=True):
+    def eval_3(self, si: mi.SurfaceInteraction3f, active: mi.Bool = True) -> mi.Color3f:
         """The ``tangent`` channel: the mesh's vertex_hair turned by the dog's yaw. Read
         at the point in the mesh's own frame: Mitsuba (3.9) interpolates a mesh
         attribute from si.p, which is in world space on an instance, against the
@@ -332,6 +338,7 @@ class FakeFurHerdTexture:
         if self.m_scalar and si.shape is None:  # no mesh to read (a load-time probe)
             return mi.Color3f(0.0)
         index, q = self._dog(si.p, active)
+        assert self.m_tangent is not None  # the tangent channel's
         if self.m_instanced:
             world = si.p
             si.p = mi.Point3f(q)  # for the attribute's lookup alone
@@ -343,23 +350,23 @@ class FakeFurHerdTexture:
         cs, sn = self._take(a['cos'], index, active), self._take(a['sin'], index, active)
         return mi.Color3f(cs * h.x + sn * h.z, h.y, -sn * h.x + cs * h.z)
 
-    def mean(self):
+    def mean(self) -> float:
         return self.m_density if self.m_channel == 'density' else 0.5
 
-    def is_spatially_varying(self):
+    def is_spatially_varying(self) -> bool:
         return True
 
-    def traverse(self, callback):
+    def traverse(self, callback: mi.TraversalCallback) -> None:
         pass
 
-    def parameters_changed(self, keys=[]):
+    def parameters_changed(self, keys: Sequence[str] = ()) -> None:
         pass
 
-    def to_string(self):
+    def to_string(self) -> str:
         return (f'FakeFurHerd[count = {self.m_count}, seed = {self.m_seed}, '
                 f'channel = "{self.m_channel}"]')
 
 
-def make_herd_texture_class(mi):
+def make_herd_texture_class(mi: ModuleType) -> type:
     """The ``fakefur_herd`` texture class for the active Mitsuba variant."""
     return variant_class(mi.Texture, FakeFurHerdTexture, 'FakeFurHerd')

@@ -23,7 +23,7 @@ The fur layer past the skin (:monosp:`fakefur_shell`)
      thin out with height over curved skin ((1 + h/R)^2 over a sphere; a mesh
      attribute over meshes). (Default: 1)
 
-A BSDF for the offset shell that ``fakefur_mi.layer`` grows over a skin whose
+A BSDF for the offset shell that ``fakefur_mi.shells`` grows over a skin whose
 ``fakefur`` coat says ``shell``: the hair layer of height h = l max(T.N, 0.05)
 that Goldman's coverage x(V) = D A_h |V x T| / V.z crosses. At the shell a ray
 from outside is followed through the layer (against ``layer`` and ``skin``):
@@ -47,7 +47,7 @@ BSDF already holds the coat's effect on them. The shell has a null component
 (index 0) and the hair's diffuse (1) and glossy (2) ones, as Mitsuba's ``mask``:
 ``eval`` is alpha psi, ``eval_null_transmission`` 1 - alpha, ``sample`` picks the
 hair with probability alpha. Shadow rays need an integrator that takes null
-transmission along them: ``volpath`` or ``prbvolpath`` (``fakefur_mi.layer``
+transmission along them: ``volpath`` or ``prbvolpath`` (``fakefur_mi.shells``
 switches ``path`` and ``prb`` to them).
 
 Users do not write this plugin: they give the coat one option, and the loaders
@@ -75,31 +75,34 @@ the shell.
             'radius_tip': 5e-5, 'density': 41700.0, 'shell': True}}
 """
 
+from __future__ import annotations
+
 import dataclasses
 import weakref
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
+from types import ModuleType
 
 import drjit as dr
-import mitsuba as mi
 import numpy as np
 
-from . import variant_class
-from .fakefur import is_coat
-from ..curvature import NO_FACE, face_neighbours, mesh_arrays
+import mitsuba as mi
+
+from . import PluginBase, variant_class
+from ..mesh import NO_FACE, face_neighbours, mesh_arrays
 from ..model import coat as coat_model, curved, fibre, layer, multiple
-from ..model.core import INV_PI, HairGeometry, opacity
-from ..params import FakeFurError
+from ..model.core import FurParams, HairGeometry, INV_PI, opacity
+from ..params import FakeFurError, is_coat
 
 WALK = 8  # the skin's faces a ray's walk visits, from the one under the shell's
 STEEP = 0.3  # |cos| to the shell's normal above which a hit past the first face is taken
 
 
-def _not(mask):
+def _not(mask: mi.Bool) -> mi.Bool:
     """~mask for Dr.Jit masks, not mask for the Python bools of scalar variants."""
     return (not mask) if isinstance(mask, bool) else ~mask
 
 
-def _width(si):
+def _width(si: mi.SurfaceInteraction3f) -> int:
     """The number of lanes of si (1 in scalar variants, where dr.width would refuse)."""
     return 1 if isinstance(si.t, float) else dr.width(si.t)
 
@@ -124,16 +127,16 @@ class HairSample(NamedTuple):
 
 
 
-class FakeFurShellBSDF:
+class FakeFurShellBSDF(PluginBase):
     """The methods of the ``fakefur_shell`` BSDF; :func:`make_shell_class` makes them a
     subclass of the active variant's ``mi.BSDF``."""
 
-    def __init__(self, props):
+    def __init__(self, props: mi.Properties) -> None:
         mi.BSDF.__init__(self, props)
         for name in ('coat', 'skin', 'layer'):
             if name not in props:
                 raise FakeFurError(f'fakefur_shell: "{name}" is required (the shell is '
-                                   'grown by fakefur_mi.layer from a coat with "shell")')
+                                   'grown by the loaders from a coat with "shell")')
         coat = props.get('coat')
         if not is_coat(coat):
             raise FakeFurError('fakefur_shell: "coat" must be a fakefur BSDF, got '
@@ -152,7 +155,7 @@ class FakeFurShellBSDF:
                              coat.flags(0), coat.flags(1)]
         self.m_flags = self.FLAGS_NULL | self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY | coat.flags()
 
-    def _load_skin(self, skin, layer):
+    def _load_skin(self, skin: mi.Shape, layer: mi.Shape) -> None:
         """The scene of the skin and the layer's copy that chords are traced in, and
         the skin mesh's faces for the walk."""
         # under their own ids: Mitsuba renames a loaded object to its key
@@ -160,7 +163,7 @@ class FakeFurShellBSDF:
                                      layer.id() or 'layer': layer})
         self.m_skin_ptr = skin if mi.Float is float else mi.ShapePtr(skin)
         self.m_skin = skin
-        # the shell over a mesh has the skin's faces, in their order (layer.py): the
+        # the shell over a mesh has the skin's faces, in their order (fakefur_mi/shells.py): the
         # walk from the face under the shell's face across its neighbours
         self.m_skin_mesh = skin.is_mesh()
         self.m_walk = self.m_skin_mesh and mi.Float is not float
@@ -171,29 +174,29 @@ class FakeFurShellBSDF:
             self.m_neighbours = mi.UInt32(face_neighbours(f).ravel())
 
     @property
-    def coat(self):
+    def coat(self) -> mi.BSDF:
         """The skin's ``fakefur`` coat, whose parameters the layer reads."""
         return self.m_coat
 
     @property
-    def skin(self):
+    def skin(self) -> mi.Shape:
         """The skin shape under the layer."""
         return self.m_skin
 
     @property
-    def inner_scene(self):
+    def inner_scene(self) -> mi.Scene:
         """The scene of the skin and the layer's copy, where chords are traced."""
         return self.m_inner
 
-    def traverse(self, callback):
+    def traverse(self, callback: mi.TraversalCallback) -> None:
         pass  # the coat's textures are the parameters, traversed with the skin
 
-    def parameters_changed(self, keys=[]):
+    def parameters_changed(self, keys: Sequence[str] = ()) -> None:
         pass
 
     # -- the layer -----------------------------------------------------
 
-    def _chord(self, si, active):
+    def _chord(self, si: mi.SurfaceInteraction3f, active: mi.Bool) -> Chord:
         """Follow the ray that arrives at si from outside through the layer.
 
         Returns a Chord."""
@@ -218,7 +221,7 @@ class FakeFurShellBSDF:
             if far:
                 pi = self.m_inner.ray_intersect_preliminary(ray, active=far)
         else:
-            shell = weakref.ref(self)  # no reference from the branch (_outline)
+            shell: Callable[[], Any] = weakref.ref(self)  # no reference from the branch
             pi = dr.if_stmt((), far, lambda: shell().m_inner.ray_intersect_preliminary(
                 ray, active=far), lambda: pi)
         hit = pi.compute_surface_interaction(ray, mi.RayFlags.All,
@@ -227,7 +230,8 @@ class FakeFurShellBSDF:
         graze = entering & hit.is_valid() & _not(on_skin)
         return Chord(hit, on_skin, graze, d)
 
-    def _walk(self, ray, face, active, steep):
+    def _walk(self, ray: mi.Ray3f, face: mi.UInt32, active: mi.Bool,
+              steep: mi.Bool) -> mi.PreliminaryIntersection3f:
         """The ray's hit on the skin mesh found by a walk over its faces: from
         ``face`` (the one under the shell's), each step intersects the face's plane
         and, where the point is outside it, crosses the edge it lies beyond, WALK
@@ -247,7 +251,8 @@ class FakeFurShellBSDF:
         # the body refers to the arrays, not to the shell (_outline)
         faces, positions, neighbours = self.m_faces, self.m_positions, self.m_neighbours
 
-        def body(face, alive, found, hit_t, hit_uv, step):
+        def body(face: mi.UInt32, alive: mi.Bool, found: mi.Bool, hit_t: mi.Float,
+                 hit_uv: mi.Point2f, step: mi.UInt32) -> tuple[Any, ...]:
             idx = dr.gather(mi.Vector3u, faces, face, alive)
             p0 = dr.gather(mi.Point3f, positions, idx.x, alive)
             e1 = dr.gather(mi.Point3f, positions, idx.y, alive) - p0
@@ -290,7 +295,9 @@ class FakeFurShellBSDF:
         pi.shape = dr.select(found, self.m_skin_ptr, dr.zeros(mi.ShapePtr, n))
         return pi
 
-    def _outline(self, si, chord, fn, otherwise):
+    def _outline(self, si: mi.SurfaceInteraction3f, chord: Chord,
+                 fn: Callable[[Any, FurParams, mi.Float], tuple[Any, ...]],
+                 otherwise: tuple[Any, ...]) -> tuple[Any, ...]:
         """fn(shell, p, alpha) on the lanes of ``chord`` that pass the skin inside the
         layer (shell this BSDF, p the coat's parameters at si, alpha the chord's
         opacity), the tuple ``otherwise`` on the others. A symbolic conditional: the
@@ -307,9 +314,9 @@ class FakeFurShellBSDF:
         its coat and their textures alive for good after a gradient (and Dr.Jit would
         trace them into every later call on BSDFs)."""
         hit, graze, d = chord.end, chord.graze, chord.d
-        shell = weakref.ref(self)
+        shell: Callable[[], Any] = weakref.ref(self)
 
-        def outline():
+        def outline() -> tuple[Any, ...]:
             this = shell()
             p = this.m_coat.fur_params(si, graze)
             alpha, hairs = this._layer_opacity(si, hit, d, p, graze)
@@ -323,7 +330,9 @@ class FakeFurShellBSDF:
             return outline() if graze else otherwise
         return dr.if_stmt((), graze, outline, lambda: otherwise)
 
-    def _layer_opacity(self, si, out, d, p, graze):
+    def _layer_opacity(self, si: mi.SurfaceInteraction3f, out: mi.SurfaceInteraction3f,
+                       d: mi.Vector3f, p: FurParams, graze: mi.Bool
+                       ) -> tuple[mi.Float, list[tuple[mi.Float, layer.LayerEnd]]]:
         """(alpha, hairs) of the chord from si along d to ``out``, where it leaves
         the layer: its opacity, and where it meets its hair (model.layer.layer_chord)."""
         q = self.m_coat.layer_params(out, graze)
@@ -332,7 +341,7 @@ class FakeFurShellBSDF:
         alpha = opacity(dr.select(graze, tau, 0.0), p.hair_count)
         return dr.select(graze, alpha, 0.0), hairs
 
-    def _end(self, si, p, active):
+    def _end(self, si: mi.SurfaceInteraction3f, p: FurParams, active: mi.Bool) -> layer.LayerEnd:
         """The layer at si (its parameters ``p``) as a LayerEnd, in world space."""
         return layer.LayerEnd(
             t=si.to_world(p.tangent), n=si.sh_frame.n, density=p.density,
@@ -341,7 +350,7 @@ class FakeFurShellBSDF:
             spread=self.m_spread.eval_1(si, active), kappa_t=curved.hair_curvature(p),
             divergence=p.divergence)
 
-    def follow(self, si):
+    def follow(self, si: mi.SurfaceInteraction3f) -> mi.Ray3f:
         """The ray that arrives at si, followed on past the shell: from si along its
         own direction (spawn_ray's offset along the normal would move the line, and
         a grazing ray's point on the skin with it). It keeps the interaction's time
@@ -351,11 +360,11 @@ class FakeFurShellBSDF:
         return mi.Ray3f(si.p + d * self.step(si), d, si.time, si.wavelengths)
 
     @staticmethod
-    def step(si):
+    def step(si: mi.SurfaceInteraction3f) -> mi.Float:
         """How far along the ray the chord's trace starts, past the shell itself."""
         return (1.0 + dr.max(dr.abs(si.p))) * 1e-4
 
-    def _coat_ctx(self, ctx):
+    def _coat_ctx(self, ctx: mi.BSDFContext) -> mi.BSDFContext:
         """The context for the coat: its components are the shell's 3 and 4."""
         if ctx.component == 0xFFFFFFFF:
             return ctx
@@ -363,7 +372,9 @@ class FakeFurShellBSDF:
         c.component = ctx.component - 3 if ctx.component >= 3 else 0xFFFFFFFE
         return c
 
-    def _lobes(self, ctx, si, p, wo, active):
+    def _lobes(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, p: FurParams,
+               wo: mi.Vector3f,
+               active: mi.Bool) -> tuple[mi.UnpolarizedSpectrum, mi.UnpolarizedSpectrum]:
         e, l = si.wi, wo
         if ctx.mode == mi.TransportMode.Importance:
             e, l = l, e
@@ -374,6 +385,7 @@ class FakeFurShellBSDF:
         diffuse = glossy = 0.0
         # the hair the ray meets, over where it meets it on the chord: its direction
         # there, and the layer's own shadow on it along L
+        assert p.layer_hairs is not None  # the outline's (_outline)
         for w, hair in p.layer_hairs:
             d, g = coat_model.hair_lobes(p, hair.t_e, e, l, self.m_fibre)
             shade = w * layer.layer_shadow(l, hair, kappa_l, p.hair_count)
@@ -388,7 +400,8 @@ class FakeFurShellBSDF:
             diffuse = diffuse + c_ms * lost * (dr.maximum(l.z, 0.0) * INV_PI)
         return diffuse, glossy
 
-    def _hair_pdf(self, si, p, wo, uniform):
+    def _hair_pdf(self, si: mi.SurfaceInteraction3f, p: FurParams, wo: mi.Vector3f,
+                  uniform: mi.Float) -> mi.Float:
         """The hair's sampling density; ``uniform`` (made outside the outline's
         branch) where it samples the sphere uniformly."""
         if not self.m_fibre:
@@ -397,16 +410,18 @@ class FakeFurShellBSDF:
             geo = HairGeometry(p.tangent, wo, si.wi)
             return fibre.fibre_pdf(geo, p.exponent, self._p_spec(p))
 
-    def _p_spec(self, p):
+    def _p_spec(self, p: FurParams) -> mi.Float:
         return fibre.fibre_specular_probability(p.kd, p.hair_color, p.ks,
                                                 p.specular_color)
 
-    def _enabled(self, ctx):
+    def _enabled(self, ctx: mi.BSDFContext) -> tuple[bool, bool, bool]:
         return (ctx.is_enabled(mi.BSDFFlags.Null, 0),
                 ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1),
                 ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 2))
 
-    def _hair_value(self, ctx, si, p, wo, enabled, active):
+    def _hair_value(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, p: FurParams,
+                    wo: mi.Vector3f, enabled: tuple[bool, bool, bool],
+                    active: mi.Bool) -> mi.UnpolarizedSpectrum:
         diffuse, glossy = self._lobes(ctx, si, p, wo, active)
         value = dr.zeros(mi.UnpolarizedSpectrum)
         if enabled[1]:
@@ -416,26 +431,31 @@ class FakeFurShellBSDF:
         return value
 
     @staticmethod
-    def _to_skin(si, skin, w):
+    def _to_skin(si: mi.SurfaceInteraction3f, skin: mi.SurfaceInteraction3f,
+                 w: mi.Vector3f) -> mi.Vector3f:
         return skin.to_local(si.to_world(w))
 
     # -- BSDF interface --------------------------------------------------
 
-    def eval(self, ctx, si, wo, active=True):
+    def eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+             active: mi.Bool = True) -> mi.UnpolarizedSpectrum:
         wo = mi.Vector3f(wo)
         return self._eval(ctx, si, wo, self._chord(si, active), active)
 
-    def pdf(self, ctx, si, wo, active=True):
+    def pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+            active: mi.Bool = True) -> mi.Float:
         wo = mi.Vector3f(wo)
         return self._pdf(ctx, si, wo, self._chord(si, active), active)
 
-    def eval_pdf(self, ctx, si, wo, active=True):
+    def eval_pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                 active: mi.Bool = True) -> tuple[mi.UnpolarizedSpectrum, mi.Float]:
         wo = mi.Vector3f(wo)
         chord = self._chord(si, active)  # once for both
         return (self._eval(ctx, si, wo, chord, active),
                 self._pdf(ctx, si, wo, chord, active))
 
-    def _eval(self, ctx, si, wo, chord, active):
+    def _eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+              chord: Chord, active: mi.Bool) -> mi.UnpolarizedSpectrum:
         enabled = self._enabled(ctx)
         skin, on_skin = chord.end, chord.on_skin
         value = self.m_coat.eval(self._coat_ctx(ctx), skin, self._to_skin(si, skin, wo),
@@ -445,7 +465,7 @@ class FakeFurShellBSDF:
 
         no_hair = dr.zeros(mi.UnpolarizedSpectrum, _width(si))
 
-        def outline(shell, p, alpha):
+        def outline(shell: Any, p: FurParams, alpha: mi.Float) -> tuple[Any, ...]:
             hair = no_hair
             if hair_on:
                 # the spectrum's own type: Float times a Spectrum is Dr.Jit's plain array,
@@ -467,7 +487,8 @@ class FakeFurShellBSDF:
             value = dr.select(null, 1.0 - alpha, value)
         return dr.select(active, value, 0.0)
 
-    def _pdf(self, ctx, si, wo, chord, active):
+    def _pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+             chord: Chord, active: mi.Bool) -> mi.Float:
         enabled = self._enabled(ctx)
         skin, on_skin = chord.end, chord.on_skin
         pdf = dr.select(on_skin, self.m_coat.pdf(self._coat_ctx(ctx), skin,
@@ -476,7 +497,7 @@ class FakeFurShellBSDF:
             zero = dr.zeros(mi.Float, _width(si))
             uniform = zero + 0.25 * INV_PI
 
-            def outline(shell, p, alpha):
+            def outline(shell: Any, p: FurParams, alpha: mi.Float) -> tuple[Any, ...]:
                 hair = shell._hair_pdf(si, p, wo, uniform)
                 if enabled[0]:
                     hair *= dr.detach(alpha)
@@ -486,14 +507,17 @@ class FakeFurShellBSDF:
             pdf = dr.select(alpha > 0.0, hair, pdf)
         return dr.select(active, pdf, 0.0)
 
-    def eval_null_transmission(self, si, active=True):
+    def eval_null_transmission(self, si: mi.SurfaceInteraction3f,
+                               active: mi.Bool = True) -> mi.UnpolarizedSpectrum:
         chord = self._chord(si, active)
         alpha, = self._outline(si, chord, lambda shell, p, alpha: (alpha,),
                                (dr.zeros(mi.Float, _width(si)),))
         return mi.UnpolarizedSpectrum(dr.select(active & _not(chord.on_skin), 1.0 - alpha,
                                                 0.0))
 
-    def sample(self, ctx, si, sample1, sample2, active=True):
+    def sample(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, sample1: mi.Float,
+               sample2: mi.Point2f,
+               active: mi.Bool = True) -> tuple[mi.BSDFSample3f, mi.UnpolarizedSpectrum]:
         sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
         enabled = self._enabled(ctx)
         chord = self._chord(si, active)
@@ -535,7 +559,9 @@ class FakeFurShellBSDF:
         ok = active & (bs.pdf > 0.0)
         return bs, dr.select(ok, weight, 0.0)
 
-    def _sample_hair(self, ctx, si, sample1, sample2, chord, enabled, active):
+    def _sample_hair(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f,
+                     sample1: mi.Float, sample2: mi.Point2f, chord: Chord,
+                     enabled: tuple[bool, bool, bool], active: mi.Bool) -> HairSample:
         """The outline's part of ``sample``: a HairSample, the chord's opacity and the
         hair it meets, drawn with probability alpha (none off the outline)."""
         hair_on = enabled[1] or enabled[2]
@@ -546,7 +572,7 @@ class FakeFurShellBSDF:
                           weight=dr.zeros(mi.UnpolarizedSpectrum, n))
         uniform = none.pdf + 0.25 * INV_PI
 
-        def outline(shell, p, alpha):
+        def outline(shell: Any, p: FurParams, alpha: mi.Float) -> tuple[Any, ...]:
             """The null event's weight and the hair met on the chord, where one is."""
             if not enabled[0]:
                 alpha = dr.select(alpha > 0.0, 1.0, 0.0)
@@ -574,14 +600,14 @@ class FakeFurShellBSDF:
 
         return HairSample(*self._outline(si, chord, outline, tuple(none)))
 
-    def to_string(self):
+    def to_string(self) -> str:
         return (f'FakeFurShell[fibre = {self.m_fibre}, '
                 f'coat = {type(self.m_coat).__name__}]')
 
 
-def make_shell_class(mi):
+def make_shell_class(mi: ModuleType) -> type:
     """The ``fakefur_shell`` BSDF class for the active Mitsuba variant."""
-    cls = variant_class(mi.BSDF, FakeFurShellBSDF, 'FakeFurShell')
+    cls: Any = variant_class(mi.BSDF, FakeFurShellBSDF, 'FakeFurShell')
     sides = mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
     cls.FLAGS_NULL = mi.BSDFFlags.Null | sides
     cls.FLAGS_DIFFUSE = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.DiffuseTransmission

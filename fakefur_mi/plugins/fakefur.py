@@ -180,14 +180,20 @@ cosine lobe and the highlight cone.
         'lift': 20.0
 """
 
+from __future__ import annotations
+
 import difflib
 import re
+from types import ModuleType
+from typing import Any, Iterable, Optional, Sequence
 
 import drjit as dr
+
 import mitsuba as mi
 
-from . import variant_class
+from . import PluginBase, variant_class
 from ..llvm import check_llvm
+from ..mesh import mesh_attributes
 from ..model import coat
 from ..model.core import (TINY, FurParams, comb_tangent, hair_area, reference_tangent,
                           spread_variance)
@@ -200,7 +206,7 @@ from ..params import (ALL_PARAMS, COLOR_PARAMS, DEFAULT_HAIR_COUNT,
                       shape_name, srgb8_to_linear)
 
 
-def texture_range(mi, tex):
+def texture_range(mi: ModuleType, tex: mi.Texture) -> Optional[tuple[float, float]]:
     """(min, max) of a float texture's stored values, or None where none are stored.
 
     Reads the 'value' / 'data' parameters that uniform, bitmap and checkerboard
@@ -218,10 +224,10 @@ def texture_range(mi, tex):
         a, b = float(arr.min()), float(arr.max())
         lo = a if lo is None else min(lo, a)
         hi = b if hi is None else max(hi, b)
-    return None if lo is None else (lo, hi)
+    return None if lo is None or hi is None else (lo, hi)
 
 
-def color_texture(mi, props, name):
+def color_texture(mi: ModuleType, props: mi.Properties, name: str) -> mi.Texture:
     """The texture of colour parameter ``name``: given, or its (sRGB 8-bit) default."""
     default = COLOR_PARAMS[name][0]
     if name in props:
@@ -231,7 +237,7 @@ def color_texture(mi, props, name):
     return props.get_texture(name, default)
 
 
-def float_texture(mi, props, name):
+def float_texture(mi: ModuleType, props: mi.Properties, name: str) -> mi.Texture:
     """The texture of float parameter ``name``; a given one's values range-checked."""
     default, lo, hi = FLOAT_PARAMS[name][:3]
     given = name in props
@@ -244,13 +250,13 @@ def float_texture(mi, props, name):
     return tex
 
 
-def nearest(name, names):
+def nearest(name: str, names: Iterable[str]) -> Optional[str]:
     """The known name nearest to a misspelt one, or None."""
     close = difflib.get_close_matches(name, sorted(names), n=1, cutoff=0.6)
     return close[0] if close else None
 
 
-def check_known(keys):
+def check_known(keys: Iterable[str]) -> None:
     """Mitsuba's 'unreferenced property' error, raised at once with the nearest name."""
     for key in keys:
         if key not in ALL_PARAMS:
@@ -260,14 +266,7 @@ def check_known(keys):
                                 '; fakefur takes ' + ', '.join(ALL_PARAMS)))
 
 
-def mesh_attributes(mi, shape):
-    """Names of a mesh's vertex and face attributes (as mesh_attribute reads them)."""
-    builtin = {'vertex_positions', 'vertex_normals', 'vertex_texcoords', 'faces'}
-    return [k for k in mi.traverse(shape).keys()
-            if k.startswith(('vertex_', 'face_')) and k not in builtin]
-
-
-def check_tangent_texture(mi, tex, space):
+def check_tangent_texture(mi: ModuleType, tex: mi.Texture, space: str) -> Optional[str]:
     """Check a tangent texture at load time; the mesh attribute it reads, if any.
 
     A tangent needs three components: a texture whose eval_3 Mitsuba does not
@@ -290,7 +289,7 @@ def check_tangent_texture(mi, tex, space):
     return None
 
 
-def check_three_channels(mi, tex, name):
+def check_three_channels(mi: ModuleType, tex: mi.Texture, name: str) -> None:
     """Refuse a texture whose eval_3 Mitsuba does not implement (a checkerboard, say)."""
     try:
         tex.eval_3(dr.zeros(mi.SurfaceInteraction3f))
@@ -300,7 +299,9 @@ def check_three_channels(mi, tex, name):
                            'bitmap or a mesh_attribute') from None
 
 
-def vector_param(mi, props, name, default):
+def vector_param(mi: ModuleType, props: mi.Properties, name: str,
+                 default: Optional[Sequence[float]]
+                 ) -> tuple[Optional[mi.Vector3f], Optional[mi.Texture]]:
     """(opaque Vector3f, None) for a 3-vector property, (None, texture) for a texture."""
     t = props.get(name, default)
     if isinstance(t, mi.Texture):
@@ -315,10 +316,10 @@ def vector_param(mi, props, name, default):
     return dr.opaque(mi.Vector3f, comps), None
 
 
-_SECOND_BSDF = {}  # variant -> a null BSDF kept alive (keep_a_second_bsdf)
+_SECOND_BSDF: dict[str, Any] = {}  # variant -> a null BSDF kept alive (keep_a_second_bsdf)
 
 
-def keep_a_second_bsdf(mi):
+def keep_a_second_bsdf(mi: ModuleType) -> None:
     """Keep one more BSDF alive in the process, in JIT variants: a ``null`` BSDF, never
     on a shape. Where a process has a single BSDF, Dr.Jit compiles the call on BSDFs as
     a direct call that LLVM inlines into the integrator's loop and that runs for every
@@ -332,7 +333,7 @@ def keep_a_second_bsdf(mi):
         _SECOND_BSDF[variant] = mi.load_dict({'type': 'null'})
 
 
-def inactive(active):
+def inactive(active: mi.Bool) -> bool:
     """True where a scalar variant's lane is masked off (a Python bool), as Mitsuba's
     C++ BSDFs return at once for ``dr::none_or<false>(active)``: the interaction may
     then be invalid (the fur layer's skin where its chord missed it), and its textures
@@ -340,12 +341,7 @@ def inactive(active):
     return isinstance(active, bool) and not active
 
 
-def is_coat(bsdf):
-    """Whether ``bsdf`` is a ``fakefur`` coat (of any variant)."""
-    return getattr(bsdf, 'is_fur_coat', False) is True
-
-
-class FakeFurBSDF:
+class FakeFurBSDF(PluginBase):
     """The methods of the ``fakefur`` BSDF; :func:`make_fakefur_class` makes them a
     subclass of the active variant's ``mi.BSDF``."""
 
@@ -353,7 +349,7 @@ class FakeFurBSDF:
 
     # -- loading, one function per group of properties -----------------------
 
-    def __init__(self, props):
+    def __init__(self, props: mi.Properties) -> None:
         mi.BSDF.__init__(self, props)
         check_llvm(mi.variant())
         check_known(props.keys())
@@ -365,7 +361,7 @@ class FakeFurBSDF:
         self.m_components = [self.FLAGS_DIFFUSE, self.FLAGS_GLOSSY]
         self.m_flags = self.FLAGS_DIFFUSE | self.FLAGS_GLOSSY
 
-    def _load_options(self, props):
+    def _load_options(self, props: mi.Properties) -> None:
         """The hair's geometry or its area, multiple scattering, the layer, the
         tangent's space."""
         geometry = [n for n in GEOMETRY_PARAMS if n in props]
@@ -382,7 +378,7 @@ class FakeFurBSDF:
                                                     DEFAULT_MULTIPLE_SCATTERING))
         self.m_hair_shadow = props.get('hair_shadow', DEFAULT_HAIR_SHADOW)
         check_hair_shadow(self.m_hair_shadow)
-        # the fur layer past the skin: grown by the loaders (fakefur_mi.layer), which
+        # the fur layer past the skin: grown by the loaders (fakefur_mi.load), which
         # call mark_layer_grown; a later change of its height is warned about once
         self.m_shell = bool(props.get('shell', False))
         self.m_layer_grown = self.m_layer_warned = False
@@ -403,7 +399,7 @@ class FakeFurBSDF:
             raise FakeFurError('fakefur: "lift" applies only with tangent_space "comb" '
                                f'(this one is "{self.m_tangent_space}")')
 
-    def _load_textures(self, props):
+    def _load_textures(self, props: mi.Properties) -> None:
         """The colour and float textures that the coat's options use, range-checked."""
         self.m_textures = {name: color_texture(mi, props, name) for name in COLOR_PARAMS}
         for name in FLOAT_PARAMS:
@@ -421,7 +417,7 @@ class FakeFurBSDF:
         if cos_lo is not None and cos_hi is not None:
             check_surface_cos(cos_lo[1], cos_hi[0])
 
-    def _load_hair_count(self, props):
+    def _load_hair_count(self, props: mi.Properties) -> None:
         n = props.get('hair_count', DEFAULT_HAIR_COUNT)
         check_hair_count(float(n))
         # scalar variants: Mitsuba's traversal takes Dr.Jit arrays only, not floats
@@ -431,19 +427,19 @@ class FakeFurBSDF:
         self.m_hair_count = (dr.scalar.ArrayXf([float(n)]) if self.m_scalar
                              else dr.opaque(mi.Float, float(n)))
 
-    def _load_tangent(self, props):
+    def _load_tangent(self, props: mi.Properties) -> None:
         self.m_tangent, self.m_tangent_tex = vector_param(mi, props, 'tangent',
                                                           DEFAULT_TANGENT)
         self.m_tangent_attribute = (None if self.m_tangent_tex is None else
                                     check_tangent_texture(mi, self.m_tangent_tex,
                                                           self.m_tangent_space))
 
-    def _load_skin_shape(self, props):
+    def _load_skin_shape(self, props: mi.Properties) -> None:
         """Curved skin (docs/MODEL.md): the world-space shape operator, or None (flat),
         and the hair field's divergence over it, or None."""
         # the hybrid's halves agree over curved skin, and its split follows the path there
         self.m_curved = bool(props.get('curved', self.m_hybrid))
-        self.m_curvature = None
+        self.m_curvature: Optional[tuple[tuple[Any, Any], tuple[Any, Any]]] = None
         self.m_curvature_given = 'curvature' in props or 'curvature_shear' in props
         if self.m_curvature_given:
             self.set_curvature(*(vector_param(mi, props, name, (0.0, 0.0, 0.0))
@@ -459,35 +455,35 @@ class FakeFurBSDF:
     # -- the coat's interface to the loaders, the layer, the fit and the view --
 
     @property
-    def has_hair_geometry(self):
+    def has_hair_geometry(self) -> bool:
         """Whether the coat gives the hair's length and radii (the layer and curved
         skin need them) rather than its area."""
         return self.m_use_geometry
 
-    def has_texture(self, name):
+    def has_texture(self, name: str) -> bool:
         """Whether the coat reads parameter ``name`` (a texture) with its options."""
         return name in self.m_textures
 
-    def texture(self, name):
+    def texture(self, name: str) -> mi.Texture:
         """The texture of parameter ``name`` (KeyError where the coat has none)."""
         return self.m_textures[name]
 
     @property
-    def multiple_scattering(self):
+    def multiple_scattering(self) -> bool:
         """Whether the coat adds the multiply scattered light (``multiple_scattering``)."""
         return self.m_multiple_scattering
 
     @property
-    def wants_layer(self):
+    def wants_layer(self) -> bool:
         """Whether the coat asks for the fur layer past the skin (``shell``)."""
         return self.m_shell
 
     @property
-    def layer_grown(self):
+    def layer_grown(self) -> bool:
         """Whether a loader has grown this coat's fur layer."""
         return self.m_layer_grown
 
-    def _say_no_layer(self):
+    def _say_no_layer(self) -> None:
         """Warn once that the coat asks for the fur layer and renders without it: a scene
         loaded by Mitsuba's own loaders, which cannot add the shell. Said when the coat
         is first evaluated (as a render traces it), after any loader of the package
@@ -500,29 +496,30 @@ class FakeFurBSDF:
                    f'fakefur: {name} asks for the fur layer ("shell"), '
                    'which this scene has not got: Mitsuba\'s own loaders cannot add its '
                    'shell. Load the scene with fakefur_mi.load_file / load_dict (or '
-                   'fakefur_mi.with_layer), or render it with the fakefur command')
+                   'fakefur_mi.prepare), or render it with the fakefur command')
 
     @property
-    def wants_hybrid(self):
+    def wants_hybrid(self) -> bool:
         """Whether the coat asks for the hybrid's strands (``hybrid``)."""
         return self.m_hybrid
 
     @property
-    def split(self):
+    def split(self) -> bool:
         """Whether a loader has split this coat between strands and fake fur."""
         return self.m_split
 
-    def split_density(self, share):
+    def split_density(self, share: mi.Texture) -> None:
         """Said by the loaders once the hybrid's strands are grown: the coat's density
         becomes ``share`` (a ``fakefur_hybrid`` texture, the fake fur's part of it)."""
         self.m_textures['density'] = share
         self.m_split = True
 
-    def hair_direction(self, si, active=True):
+    def hair_direction(self, si: mi.SurfaceInteraction3f,
+                       active: mi.Bool = True) -> mi.Vector3f:
         """The hair's unit direction at si in world space (the strands' direction)."""
         return si.to_world(self._tangent(si, active))
 
-    def _say_no_strands(self):
+    def _say_no_strands(self) -> None:
         """Warn once that the coat asks for the hybrid and renders without its strands,
         as _say_no_layer does for the layer."""
         if not self.m_split_warned:
@@ -534,42 +531,43 @@ class FakeFurBSDF:
                    'fakefur_mi.load_file / load_dict, or render it with the fakefur '
                    'command')
 
-    def mark_layer_grown(self):
+    def mark_layer_grown(self) -> None:
         """Said by the loaders once the layer is grown: its height is fixed from then
         on, and a change of LAYER_HEIGHT_PARAMS is warned about."""
         self.m_layer_grown = True
 
     @property
-    def wants_curvature(self):
+    def wants_curvature(self) -> bool:
         """Whether the loaders are to measure the skin's curvature for this coat
         (``curved`` true, no ``curvature`` given)."""
         return self.m_curved and not self.m_curvature_given
 
     @property
-    def curved(self):
+    def curved(self) -> bool:
         """Whether the coat asks for curved skin (``curved``)."""
         return self.m_curved
 
     @property
-    def has_divergence(self):
+    def has_divergence(self) -> bool:
         """Whether the coat counts the hair field's divergence (given or measured)."""
         return self.m_divergence is not None
 
     @property
-    def divergence_given(self):
+    def divergence_given(self) -> bool:
         """Whether ``hair_divergence`` was given (the loaders then measure none)."""
         return self.m_divergence_given
 
     @property
-    def tangent_space(self):
+    def tangent_space(self) -> str:
         return self.m_tangent_space
 
     @property
-    def tangent_attribute(self):
+    def tangent_attribute(self) -> Optional[str]:
         """The mesh attribute that the tangent reads, or None."""
         return self.m_tangent_attribute
 
-    def set_curvature(self, diagonal, shear):
+    def set_curvature(self, diagonal: tuple[Optional[mi.Vector3f], Optional[mi.Texture]],
+                      shear: tuple[Optional[mi.Vector3f], Optional[mi.Texture]]) -> None:
         """Give the skin's shape operator: ``diagonal`` (K_xx, K_yy, K_zz) and
         ``shear`` (K_yz, K_xz, K_xy), each a (vector, texture) pair as
         vector_param returns (the loaders call this for ``curved``)."""
@@ -582,7 +580,7 @@ class FakeFurBSDF:
                 check_three_channels(mi, tex, name)
         self.m_curvature = (diagonal, shear)
 
-    def set_divergence(self, tex):
+    def set_divergence(self, tex: mi.Texture) -> None:
         """Give the hair field's divergence (a float texture, 1 / scene units),
         which the coat uses over curved skin (the loaders call this for ``curved``
         coats whose hair direction is a world-space mesh attribute)."""
@@ -592,7 +590,7 @@ class FakeFurBSDF:
                                '"hair_area"')
         self.m_divergence = tex
 
-    def check_shape(self, shape):
+    def check_shape(self, shape: mi.Shape) -> None:
         """Raise FakeFurError if ``shape`` lacks the mesh attribute the tangent reads."""
         name = self.m_tangent_attribute
         if name is None or shape.has_attribute(name):
@@ -606,7 +604,7 @@ class FakeFurBSDF:
 
     # -- parameters ----------------------------------------------------
 
-    def traverse(self, callback):
+    def traverse(self, callback: mi.TraversalCallback) -> None:
         for name, tex in self.m_textures.items():
             callback.put(name, tex, mi.ParamFlags.Differentiable)
         callback.put('tangent', self.m_tangent_tex if self.m_tangent_tex is not None
@@ -621,7 +619,7 @@ class FakeFurBSDF:
             callback.put('hair_divergence', self.m_divergence,
                          mi.ParamFlags.NonDifferentiable)
 
-    def parameters_changed(self, keys=[]):
+    def parameters_changed(self, keys: Sequence[str] = ()) -> None:
         moved = [k for k in LAYER_HEIGHT_PARAMS if k in keys]
         if self.m_layer_grown and moved and not self.m_layer_warned:
             self.m_layer_warned = True
@@ -642,7 +640,7 @@ class FakeFurBSDF:
             if value is not None and (name in keys or not keys):
                 dr.make_opaque(value)
 
-    def fur_params(self, si, active):
+    def fur_params(self, si: mi.SurfaceInteraction3f, active: mi.Bool) -> FurParams:
         """The textures' values at si (what model.coat.eval_lobes reads);
         the fur layer (fakefur_shell) reads its hair here too."""
         if self.m_shell and not self.m_layer_grown:
@@ -674,12 +672,15 @@ class FakeFurBSDF:
                           tx['density'].full_density)
         return p
 
-    def _curvature(self, si, active):
+    def _curvature(self, si: mi.SurfaceInteraction3f,
+                   active: mi.Bool) -> tuple[mi.Float, mi.Float, mi.Float]:
         """(k_xx, k_xy, k_yy): the world-space shape operator in si's shading frame."""
+        assert self.m_curvature is not None  # a curved coat's
         d, o = (value if tex is None else mi.Vector3f(tex.eval_3(si, active))
                 for value, tex in self.m_curvature)
 
-        def apply(a):  # K a, K symmetric with diagonal d and (K_yz, K_xz, K_xy) = o
+        # K a, K symmetric with diagonal d and (K_yz, K_xz, K_xy) = o
+        def apply(a: mi.Vector3f) -> mi.Vector3f:
             return mi.Vector3f(d.x * a.x + o.z * a.y + o.y * a.z,
                                o.z * a.x + d.y * a.y + o.x * a.z,
                                o.y * a.x + o.x * a.y + d.z * a.z)
@@ -687,7 +688,7 @@ class FakeFurBSDF:
         ks = apply(s)
         return dr.dot(s, ks), dr.dot(t, ks), dr.dot(t, apply(t))
 
-    def layer_params(self, si, active):
+    def layer_params(self, si: mi.SurfaceInteraction3f, active: mi.Bool) -> FurParams:
         """What the fur layer needs at si: density, the geometry trio and hair_area,
         tangent (the coat has the trio: the layer is refused without it), and the
         skin's curvature and the hair field's divergence where the coat has them."""
@@ -698,7 +699,7 @@ class FakeFurBSDF:
         self._skin_shape(p, si, active)
         return p
 
-    def _skin_shape(self, p, si, active):
+    def _skin_shape(self, p: FurParams, si: mi.SurfaceInteraction3f, active: mi.Bool) -> None:
         """p.curvature (the skin's) and p.divergence (the hair field's) at si, where
         the coat has them (curved skin)."""
         if self.m_curvature is not None:
@@ -706,14 +707,14 @@ class FakeFurBSDF:
             if self.m_divergence is not None:
                 p.divergence = self.m_divergence.eval_1(si, active)
 
-    def _geometry(self, p, si, active):
+    def _geometry(self, p: FurParams, si: mi.SurfaceInteraction3f, active: mi.Bool) -> None:
         """p.length, p.radius_base, p.radius_tip at si and A_h = l (r_b + r_t)."""
         tx = self.m_textures
         for name in GEOMETRY_PARAMS:
             setattr(p, name, tx[name].eval_1(si, active))
         p.hair_area = hair_area(p.length, p.radius_base, p.radius_tip)
 
-    def _tangent(self, si, active):
+    def _tangent(self, si: mi.SurfaceInteraction3f, active: mi.Bool) -> mi.Vector3f:
         t = self.m_tangent if self.m_tangent_tex is None else \
             mi.Vector3f(self.m_tangent_tex.eval_3(si, active))
         if self.m_tangent_space == 'world':
@@ -722,11 +723,13 @@ class FakeFurBSDF:
             t = comb_tangent(si.to_local(t), self.m_textures['lift'].eval_1(si, active))
         return reference_tangent(t)
 
-    def _enabled(self, ctx):
+    def _enabled(self, ctx: mi.BSDFContext) -> tuple[bool, bool]:
         return (ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0),
                 ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1))
 
-    def _value(self, ctx, si, p, wo, enabled, active):
+    def _value(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, p: FurParams,
+               wo: mi.Vector3f, enabled: tuple[bool, bool],
+               active: mi.Bool) -> mi.UnpolarizedSpectrum:
         """eval: f(wi, wo) |cos wo| in radiance mode; in importance mode Mitsuba's
         adjoint, f*(wi, wo) |cos wo| with f*(wi, wo) = f(wo, wi): E is always the
         camera side (wo there), and the cosine is still that of wo."""
@@ -743,7 +746,8 @@ class FakeFurBSDF:
         front = active & (si.wi.z > 0) & (wo.z > 0)
         return dr.select(front, value, 0.0)
 
-    def _pdf(self, si, p, wo, enabled, active):
+    def _pdf(self, si: mi.SurfaceInteraction3f, p: FurParams, wo: mi.Vector3f,
+             enabled: tuple[bool, bool], active: mi.Bool) -> mi.Float:
         # the sampling density moves the noise, not the expectation: no gradient is
         # recorded through it (Mitsuba's AD integrators detach it too), so that
         # sample()'s weight differentiates as eval / detach(pdf)
@@ -751,7 +755,8 @@ class FakeFurBSDF:
             pdf = coat.mixture_pdf(si.wi, wo, p, self._spec_prob(si, p, enabled))
             return dr.select(active & (si.wi.z > 0) & (wo.z > 0), pdf, 0.0)
 
-    def _spec_prob(self, si, p, enabled):
+    def _spec_prob(self, si: mi.SurfaceInteraction3f, p: FurParams,
+                   enabled: tuple[bool, bool]) -> mi.Float:
         if not enabled[1]:
             return mi.Float(0.0)
         if not enabled[0]:
@@ -761,7 +766,8 @@ class FakeFurBSDF:
 
     # -- BSDF interface --------------------------------------------------
 
-    def eval(self, ctx, si, wo, active=True):
+    def eval(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+             active: mi.Bool = True) -> mi.UnpolarizedSpectrum:
         wo = mi.Vector3f(wo)  # plain lists too, as Mitsuba's C++ BSDFs accept
         enabled = self._enabled(ctx)
         if not (enabled[0] or enabled[1]) or inactive(active):
@@ -769,7 +775,8 @@ class FakeFurBSDF:
         p = self.fur_params(si, active)
         return self._value(ctx, si, p, wo, enabled, active)
 
-    def pdf(self, ctx, si, wo, active=True):
+    def pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+            active: mi.Bool = True) -> mi.Float:
         wo = mi.Vector3f(wo)
         enabled = self._enabled(ctx)
         if not (enabled[0] or enabled[1]) or inactive(active):
@@ -777,7 +784,8 @@ class FakeFurBSDF:
         p = self.fur_params(si, active)
         return self._pdf(si, p, wo, enabled, active)
 
-    def eval_pdf(self, ctx, si, wo, active=True):
+    def eval_pdf(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, wo: mi.Vector3f,
+                 active: mi.Bool = True) -> tuple[mi.UnpolarizedSpectrum, mi.Float]:
         wo = mi.Vector3f(wo)
         enabled = self._enabled(ctx)
         if not (enabled[0] or enabled[1]) or inactive(active):
@@ -786,7 +794,9 @@ class FakeFurBSDF:
         return (self._value(ctx, si, p, wo, enabled, active),
                 self._pdf(si, p, wo, enabled, active))
 
-    def sample(self, ctx, si, sample1, sample2, active=True):
+    def sample(self, ctx: mi.BSDFContext, si: mi.SurfaceInteraction3f, sample1: mi.Float,
+               sample2: mi.Point2f,
+               active: mi.Bool = True) -> tuple[mi.BSDFSample3f, mi.UnpolarizedSpectrum]:
         sample1, sample2 = mi.Float(sample1), mi.Point2f(sample2)
         bs = dr.zeros(mi.BSDFSample3f)
         enabled = self._enabled(ctx)
@@ -809,7 +819,7 @@ class FakeFurBSDF:
         weight = value / dr.select(active, pdf, 1.0)
         return bs, dr.select(active, weight, 0.0)
 
-    def to_string(self):
+    def to_string(self) -> str:
         lines = [f'  {k} = {v}' for k, v in self.m_textures.items()]
         tangent = self.m_tangent_tex if self.m_tangent_tex is not None else self.m_tangent
         lines += [f'  tangent = {tangent}', f'  tangent_space = {self.m_tangent_space}',
@@ -820,9 +830,9 @@ class FakeFurBSDF:
         return 'FakeFur[\n' + ',\n'.join(lines) + '\n]'
 
 
-def make_fakefur_class(mi):
+def make_fakefur_class(mi: ModuleType) -> type:
     """The ``fakefur`` BSDF class for the active Mitsuba variant."""
-    cls = variant_class(mi.BSDF, FakeFurBSDF, 'FakeFur')
+    cls: Any = variant_class(mi.BSDF, FakeFurBSDF, 'FakeFur')
     # Anisotropic: the value turns with the tangent T; NonSymmetric: alpha(E) and
     # alpha(L) enter differently (not reciprocal). Mitsuba's hair BSDF sets both for
     # the same reasons.

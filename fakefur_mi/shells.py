@@ -1,13 +1,12 @@
 """The fur layer past the skin: offset shells over the coats that ask for one.
 
 A ``fakefur`` coat with ``shell`` true gets a shell at the height its hairs reach,
-h = l max(T.N, 0.05), with the ``fakefur_shell`` BSDF (fakefur_mi/bsdfs/shell.py):
-rays that pass the skin inside the layer meet hairs with the probability that the
-fibre layer gives them, and rays that reach the skin see the coat exactly as
-before. :func:`with_layer` takes a loaded scene and returns it with the shells
-(the same objects, a new ``mi.Scene``); :func:`load_file` and :func:`load_dict`
-are Mitsuba's loaders followed by it. Shells grow over triangle meshes (offset
-along the vertex normals, per-vertex height; UVs and mesh attributes copied, so
+h = l max(T.N, 0.05), with the ``fakefur_shell`` BSDF (fakefur_mi/plugins/
+fakefur_shell.py): rays that pass the skin inside the layer meet hairs with the
+probability that the fibre layer gives them, and rays that reach the skin see the coat
+exactly as before. :func:`shell_shape` grows one shell; the package's loaders
+(fakefur_mi/load.py) add one for each such coat. Shells grow over triangle meshes
+(offset along the vertex normals, per-vertex height; UVs and mesh attributes copied, so
 that the coat's textures read the same values; read from the mesh's buffers, so
 Mitsuba's rectangle, whose ``traverse`` gives only its transform, too), spheres and
 cylinders (one height). The layer is closed where the skin is: at an open mesh's
@@ -15,21 +14,27 @@ border (a rectangle's edges) it has no side, and a ray that leaves it there meet
 no hair.
 
 The layer's shadow rays must pass the shell's null transmission, which Mitsuba's
-``path`` and ``prb`` integrators do not do: they become ``volpath`` and
-``prbvolpath`` with the same ``max_depth``, ``rr_depth`` and ``hide_emitters`` (all
+``path`` and ``prb`` integrators do not do: :func:`volumetric` makes them ``volpath``
+and ``prbvolpath`` with the same ``max_depth``, ``rr_depth`` and ``hide_emitters`` (all
 that those two take) and the same id. Any other integrator is refused.
 """
 
+from __future__ import annotations
+
 import re
+from typing import Any, Callable, Optional, TYPE_CHECKING, Union
+from types import ModuleType
 
 import numpy as np
 
-from .bsdfs.fakefur import is_coat, mesh_attributes
-from .curvature import check_furred_mesh, mesh_arrays, with_curvature
+from .mesh import mesh_arrays, mesh_attributes, vertex_areas
 from .model.core import LAYER_TZ_MIN
 from .model.curved import hair_curvature
 from .model.layer import layer_top
-from .params import FakeFurError, shape_name
+from .params import FakeFurError, is_coat, shape_name
+
+if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
+    import mitsuba as mi
 
 VOLUMETRIC = {'VolumetricSimplePathIntegrator', 'VolumetricPathIntegrator',
               'PRBVolpathIntegrator'}
@@ -41,24 +46,25 @@ ANALYTIC_SAMPLES = 1024
 SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells
 
 
-def coated(scene):
+def coated(scene: mi.Scene) -> list[tuple[mi.Shape, mi.BSDF]]:
     """(shape, coat) for every shape whose fakefur coat asks for the layer."""
     return [(s, s.bsdf()) for s in scene.shapes()
             if is_coat(s.bsdf()) and s.bsdf().wants_layer]
 
 
-def own_key(shape, fallback):
+def own_key(shape: mi.Shape, fallback: str) -> str:
     """The key to put a loaded shape under in another scene dict: Mitsuba renames an
     object to its key, so its own id where it has one."""
     return shape.id() or fallback
 
 
-def scalar(mi):
+def scalar(mi: ModuleType) -> bool:
     """True in Mitsuba's scalar variants, where the functions here go point by point."""
     return mi.Float is float
 
 
-def _skin_points(mi, shape, points, normals):
+def _skin_points(mi: ModuleType, shape: mi.Shape, points: np.ndarray,
+                 normals: np.ndarray) -> Any:
     """Surface interactions on ``shape`` under ``points`` (N, 3) along -``normals``
     (a list of them in scalar variants)."""
     import drjit as dr
@@ -76,7 +82,8 @@ def _skin_points(mi, shape, points, normals):
     return si
 
 
-def _vertex_interactions(mi, mesh, p, faces, normals):
+def _vertex_interactions(mi: ModuleType, mesh: mi.Mesh, p: np.ndarray, faces: np.ndarray,
+                         normals: np.ndarray) -> Any:
     """Surface interactions at each vertex ``p`` of ``mesh`` itself (on one face around
     it)."""
     import drjit as dr
@@ -113,7 +120,7 @@ def _vertex_interactions(mi, mesh, p, faces, normals):
     return si
 
 
-def coat_heights(mi, si, coat, count):
+def coat_heights(mi: ModuleType, si: Any, coat: mi.BSDF, count: int) -> np.ndarray:
     """The layer's height of the coat at the interactions ``si`` (count,): h = l max(T.N,
     z_min), or over curved skin (a ``curved`` coat) the height its straight hairs' tips
     reach (model.layer.layer_top); NaN where si is not valid."""
@@ -128,30 +135,22 @@ def coat_heights(mi, si, coat, count):
     return h
 
 
-def heights(mi, shape, coat, points, normals):
+def heights(mi: ModuleType, shape: mi.Shape, coat: mi.BSDF, points: np.ndarray,
+            normals: np.ndarray) -> np.ndarray:
     """The coat's h at the skin under each point (N,), along -normals; NaN where the
     ray down the normal misses the skin."""
     return coat_heights(mi, _skin_points(mi, shape, points, normals), coat, len(points))
 
 
-def _check_coat(shape, coat):
+def _check_coat(shape: mi.Shape, coat: mi.BSDF) -> None:
     if not coat.has_hair_geometry:
         raise FakeFurError(f'fakefur: the fur layer of {shape_name(shape)} needs the hair '
                            'length: give "length", "radius_base" and "radius_tip" instead '
                            'of "hair_area"')
 
 
-def vertex_areas(v, f):
-    """A third of the area of the faces around each vertex."""
-    a = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
-                             axis=1)
-    out = np.zeros(len(v))
-    for k in range(3):
-        np.add.at(out, f[:, k], a / 3.0)
-    return out
-
-
-def mesh_shell(mi, shape, coat):
+def mesh_shell(mi: ModuleType, shape: mi.Shape,
+               coat: mi.BSDF) -> Callable[..., mi.Mesh]:
     """A function (name, bsdf=None) -> mesh that builds the shell: ``shape`` offset along
     its vertex normals by the coat's h, with its faces, UVs and mesh attributes, and S."""
     v, f, n = mesh_arrays(mi, shape)
@@ -165,7 +164,7 @@ def mesh_shell(mi, shape, coat):
     spread = vertex_areas(shell_v, f) / np.maximum(vertex_areas(v, f), 1e-30)
     attributes = mesh_attributes(mi, shape)
 
-    def build(name, bsdf=None):
+    def build(name: str, bsdf: Any = None) -> Any:  # an mi.BSDF; an mi.Mesh
         props = mi.Properties()
         if bsdf is not None:  # a mesh made in Python takes its BSDF from its properties
             props['bsdf'] = bsdf
@@ -191,7 +190,8 @@ def mesh_shell(mi, shape, coat):
     return build
 
 
-def analytic_shell(mi, shape, coat):
+def analytic_shell(mi: ModuleType, shape: mi.Shape,
+                   coat: mi.BSDF) -> tuple[dict[str, Any], dict[str, Any], float]:
     """(shell dict, copy dict) for a sphere or cylinder: the same shape grown by h
     about its axis (one height: the coat's h may not vary over it)."""
     import drjit as dr
@@ -226,11 +226,12 @@ def analytic_shell(mi, shape, coat):
     return ({'type': kind, 'to_world': to_world}, {'type': kind, 'to_world': to_world}, spread)
 
 
-def shell_shape(mi, shape, coat):
+def shell_shape(mi: ModuleType, shape: mi.Shape, coat: mi.BSDF) -> mi.Shape:
     """The shell over ``shape`` with its fakefur_shell BSDF (a shape or a dict)."""
     _check_coat(shape, coat)
     kind = shape.class_name()
     name = shape.id() or 'shape'
+    spread: Union[dict[str, str], float]  # S: a mesh attribute, or one value
     if shape.is_mesh():
         build = mesh_shell(mi, shape, coat)
         copy = build(name + '_layer')
@@ -253,7 +254,7 @@ def shell_shape(mi, shape, coat):
     return mi.load_dict(dict(shell, bsdf=bsdf))
 
 
-def volumetric(mi, integrator):
+def volumetric(mi: ModuleType, integrator: Optional[mi.Integrator]) -> mi.Integrator:
     """``integrator`` if it passes null transmission along shadow rays; ``path`` and
     ``prb`` as ``volpath`` and ``prbvolpath`` with every property they take (their
     max_depth, rr_depth and hide_emitters, the same in both) and the same id."""
@@ -278,83 +279,3 @@ def volumetric(mi, integrator):
     if integrator.id():
         d['id'] = integrator.id()
     return mi.load_dict(d)
-
-
-def warn_about_speckle(mi, scene):
-    """Warn once per coat whose default ``local`` tangent is on a mesh without UVs:
-    there dp/du, which the local frame's x follows, jumps from triangle to triangle,
-    and the coat speckles (docs/user-guide.md, "Fur on your own mesh")."""
-    said = set()
-    for shape in scene.shapes():
-        coat = shape.bsdf()
-        if (not is_coat(coat) or coat.tangent_space != 'local' or not shape.is_mesh()
-                or shape.has_vertex_texcoords() or id(coat) in said):
-            continue
-        said.add(id(coat))
-        mi.Log(mi.LogLevel.Warn,
-               f'fakefur: {shape_name(shape)} has no UVs, so its coat\'s tangent in the '
-               '"local" frame follows dp/du, which jumps from triangle to triangle: the '
-               'coat speckles. Comb the hair instead: tangent_space "comb" with a comb '
-               'direction, or a field from "fakefur comb MESH -o OUT.ply" read with '
-               'tangent_space "world"')
-
-
-def with_layer(scene, source=None):
-    """``scene`` with a fur layer over each shape whose fakefur coat has ``shell``
-    and the strands of each coat that has ``hybrid`` (fakefur_mi.hybrid.hybrid_strands;
-    in a scalar variant split on ``source()``, the scene loaded again in its JIT
-    twin), the same objects in a new scene; ``scene`` itself where no coat asks for
-    either. Coats with ``curved`` get their skin's curvature first
-    (fakefur_mi.curvature); coats whose local tangent would speckle are warned about
-    (warn_about_speckle)."""
-    import mitsuba as mi
-    from .hybrid import hybrid_strands
-    warn_about_speckle(mi, scene)
-    with_curvature(scene)
-    pairs = coated(scene)
-    for shape in scene.shapes():
-        if is_coat(shape.bsdf()) and (shape.bsdf().wants_layer or shape.bsdf().wants_hybrid):
-            check_furred_mesh(shape)  # before any shell or strand is grown over it
-    strands = hybrid_strands(scene, source)
-    if not pairs and not strands:
-        return scene
-    # the layer's shadow rays pass its shells' null transmission
-    integrator = volumetric(mi, scene.integrator()) if pairs else scene.integrator()
-    # under its own id: Mitsuba renames a loaded object to its key
-    d = {'type': 'scene', integrator.id() or 'integrator': integrator}
-    # each object under its own id where it has one: Mitsuba renames a loaded object to
-    # its key, and the ids are what the view's controls and the user's code find
-    ids = set(d)
-
-    def key(obj, fallback):
-        k = obj.id() if obj.id() and obj.id() not in ids else fallback
-        ids.add(k)
-        return k
-
-    for i, sensor in enumerate(scene.sensors()):
-        d[key(sensor, f'sensor_{i}')] = sensor
-    for i, emitter in enumerate(scene.emitters()):
-        if not (emitter.flags() & int(mi.EmitterFlags.Surface)):
-            d[key(emitter, f'emitter_{i}')] = emitter  # area lights come with their shapes
-    for i, shape in enumerate(scene.shapes()):
-        d[key(shape, f'shape_{i}')] = shape
-    added = [((shape.id() or 'shape') + '_shell', shell_shape(mi, shape, coat))
-             for shape, coat in pairs] + strands
-    for name, shape in added:
-        while name in d:
-            name += '_'
-        d[name] = shape
-    return mi.load_dict(d)
-
-
-def load_file(path, **defines):
-    """``mi.load_file`` followed by :func:`with_layer`."""
-    import mitsuba as mi
-    return with_layer(mi.load_file(path, **defines),
-                      source=lambda: mi.load_file(path, **defines))
-
-
-def load_dict(scene_dict):
-    """``mi.load_dict`` followed by :func:`with_layer`."""
-    import mitsuba as mi
-    return with_layer(mi.load_dict(scene_dict), source=lambda: mi.load_dict(scene_dict))

@@ -7,6 +7,8 @@ variant (and, once, for every variant set later: ``registry.register``). With Mi
 3.9, ``import fakefur_mi`` does the same.
 """
 
+from __future__ import annotations
+
 from .registry import register
 
 register()
