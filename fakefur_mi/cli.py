@@ -342,8 +342,8 @@ def cmd_layer(args: argparse.Namespace) -> int:
     from .layer_export import write_layer_scene
     use_variant(args.variant)
     paths = write_layer_scene(args.scene, args.output, dict(args.define))
-    print(f'fakefur: the fur layer of {args.scene} -> {paths[0]}' +
-          (f' (and {len(paths) - 1} PLYs beside it)' if len(paths) > 1 else '') +
+    print(f'fakefur: what the loaders grow in {args.scene} -> {paths[0]}' +
+          (f' (and {len(paths) - 1} files beside it)' if len(paths) > 1 else '') +
           '; load it with mi.load_file after import fakefur_mi', file=sys.stderr)
     return 0
 
@@ -539,14 +539,15 @@ def build_parser() -> argparse.ArgumentParser:
                         f'{DEFAULT_SMOOTH:g})')
     p.set_defaults(func=cmd_comb)
 
-    p = sub.add_parser('layer', help='write a scene with its fur layers grown, for '
-                                     "Mitsuba's own mi.load_file")
+    p = sub.add_parser('layer', help='write a scene with what the loaders grow (layers, '
+                                     "curvature, the hybrid's strands), for Mitsuba's own "
+                                     'mi.load_file')
     p.add_argument('scene', type=existing_file, help='XML scene or Python scene script')
     p.add_argument('-D', dest='define', action='append', metavar='name=value', type=define,
                    default=[], help="set a scene parameter (an XML <default>); repeatable")
     p.add_argument('-o', '--output', metavar='OUT.xml', required=True,
                    type=output_path('.xml'),
-                   help='the scene (its meshes and shells as PLYs beside it)')
+                   help='the scene (its meshes, shells and strands beside it)')
     p.add_argument('--variant', help='Mitsuba variant to grow the layer in (default: cuda, '
                                      'llvm, then scalar)')
     p.set_defaults(func=cmd_layer)

@@ -13,6 +13,7 @@ exp(-x), and there is no seam to hide.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from typing import Any, Callable, Mapping, Optional, Sequence
@@ -177,12 +178,14 @@ def _plan(scene: mi.Scene, seed: int) -> list[tuple[int, Strands, dict[str, Any]
 
 
 def hybrid_strands(scene: mi.Scene, source: Optional[Callable[[], mi.Scene]] = None,
-                   seed: int = 0) -> list[tuple[str, mi.Shape]]:
+                   seed: int = 0, workdir: Optional[str] = None) -> list[tuple[str, mi.Shape]]:
     """The strands of the coats in ``scene`` that ask for ``hybrid``, as (name, shape)
     pairs to add to it; each such coat gets its share of the density
     (split_density). In a scalar variant the split is planned on ``source()``, the
     same scene loaded in the variant's JIT twin (:func:`jit_variant`): growing strands
-    takes arrays of points."""
+    takes arrays of points. The strands' files (``NAME.txt``, ``NAME_tangents.npy``)
+    are written to ``workdir`` and kept there (``fakefur layer`` writes them out), or
+    to a temporary folder: a shape reads them as it loads."""
     from . import strands as S
     if not any(is_coat(s.bsdf()) and s.bsdf().wants_hybrid for s in scene.shapes()):
         return []
@@ -196,18 +199,22 @@ def hybrid_strands(scene: mi.Scene, source: Optional[Callable[[], mi.Scene]] = N
     else:
         plans = _plan(scene, seed)
     shapes, out = scene.shapes(), []
-    with tempfile.TemporaryDirectory(prefix='fakefur_hybrid_') as tmp:
+    with contextlib.ExitStack() as stack:
+        folder = workdir or stack.enter_context(
+            tempfile.TemporaryDirectory(prefix='fakefur_hybrid_'))
         for i, kept, share in plans:
             shape = shapes[i]
             coat = shape.bsdf()
             coat.split_density(mi.load_dict(share))
             if not len(kept):
                 continue
-            curve, tangents = os.path.join(tmp, f'{i}.txt'), os.path.join(tmp, f'{i}.npy')
+            name = (shape.id() or f'shape_{i}') + '_strands'
+            curve = os.path.join(folder, f'{name}.txt')
+            tangents = os.path.join(folder, f'{name}_tangents.npy')
             S.write(kept, curve, tangents)
             # the curve file and the directions are read as the shape loads
-            hair = {name: coat.texture(name) for name in STRAND_PARAMS}
-            out.append(((shape.id() or f'shape_{i}') + '_strands', mi.load_dict({
+            hair = {p: coat.texture(p) for p in STRAND_PARAMS}
+            out.append((name, mi.load_dict({
                 'type': 'linearcurve', 'filename': curve,
                 'bsdf': dict(hair, type='fakefur_strand', tangents=tangents,
                              normalization=strand_normalization(

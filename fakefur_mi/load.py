@@ -94,15 +94,17 @@ def rebuilt(scene: mi.Scene, integrator: mi.Integrator,
 
 # -- the whole preparation ---------------------------------------------------------
 
-def prepare(scene: mi.Scene, source: Optional[Callable[[], mi.Scene]] = None) -> mi.Scene:
+def prepare(scene: mi.Scene, source: Optional[Callable[[], mi.Scene]] = None,
+            workdir: Optional[str] = None) -> mi.Scene:
     """``scene`` prepared for its coats (the module's steps 2-6): checked, curved skin
     given its curvature, the hybrid's strands grown (in a scalar variant split on
-    ``source()``, the scene loaded again in its JIT twin), the fur layer's shells
-    grown; a new scene of the same objects where strands or shells were grown,
-    ``scene`` itself where none were."""
+    ``source()``, the scene loaded again in its JIT twin; their files kept in
+    ``workdir`` where it is given), the fur layer's shells grown; a new scene of the
+    same objects where strands or shells were grown, ``scene`` itself where none
+    were."""
     pairs = furred(scene)
     with_curvature(scene)  # also where no shape holds a coat: an instance's (refused)
-    strands = hybrid_strands(scene, source)
+    strands = hybrid_strands(scene, source, workdir=workdir)
     layered = [(shape, coat) for shape, coat in pairs if coat.wants_layer]
     shells = [((shape.id() or 'shape') + '_shell', shell_shape(mi, shape, coat))
               for shape, coat in layered]

@@ -183,7 +183,7 @@ def _value_element(name: str, value: Any) -> ET.Element:
             raise XMLSceneError(f'"{name}": a nested dict needs a "type"')
         if kind == 'ref':  # another object of the scene, by its id
             return ET.Element('ref', name=name, id=value['id'])
-        return _object_element(name, value)
+        return object_element(name, value)
     if isinstance(value, bool):
         return ET.Element('boolean', name=name, value='true' if value else 'false')
     if isinstance(value, (int, np.integer)):
@@ -201,7 +201,7 @@ def _value_element(name: str, value: Any) -> ET.Element:
     raise XMLSceneError(f'cannot write "{name}" = {value!r} as XML')
 
 
-def _object_element(name: Optional[str], spec: Mapping[str, Any],
+def object_element(name: Optional[str], spec: Mapping[str, Any],
                     ident: Optional[str] = None) -> ET.Element:
     el = ET.Element(_object_tag(spec['type']), type=spec['type'])
     if ident is not None:
@@ -233,7 +233,7 @@ def dict_to_tree(scene: Mapping[str, Any]) -> ET.Element:
             continue
         if not (isinstance(v, dict) and 'type' in v):
             raise XMLSceneError(f'scene entry "{k}" is not an object')
-        root.append(_object_element(None, v, ident=k))
+        root.append(object_element(None, v, ident=k))
     indent(root)
     return root
 
@@ -295,6 +295,16 @@ def set_property(root: ET.Element, el: ET.Element, new: ET.Element) -> None:
 
 
 def remove_property(el: ET.Element, name: str) -> None:
+    """Remove the property of ``el`` named ``name``, if it has one; the last child's
+    tail (the indentation of the closing tag) goes to the child before it."""
     old = property_of(el, name)
-    if old is not None:
-        el.remove(old)
+    if old is None:
+        return
+    kids = list(el)
+    at = kids.index(old)
+    if at == len(kids) - 1:
+        if at > 0:
+            kids[at - 1].tail = old.tail
+        else:
+            el.text = old.tail
+    el.remove(old)

@@ -1,6 +1,7 @@
-"""The fur layer for Mitsuba's own loader: ``fakefur layer SCENE -o OUT.xml`` writes the
-scene as the package's loaders make it (its shells and curvature as files), and plain
-``mi.load_file`` of what it wrote renders what ``fakefur_mi.load_file`` renders."""
+"""What the loaders grow, for Mitsuba's own loader: ``fakefur layer SCENE -o OUT.xml``
+writes the scene as the package's loaders make it (its shells, curvature and the
+hybrid's strands as files), and plain ``mi.load_file`` of what it wrote renders what
+``fakefur_mi.load_file`` renders."""
 
 import os
 import subprocess
@@ -75,6 +76,47 @@ def test_plain_mitsuba_renders_the_written_layer(variant_llvm_ad_rgb, tmp_path, 
     assert np.allclose(a, b, rtol=1e-4, atol=1e-5), np.abs(a - b).max()
 
 
+@pytest.mark.parametrize('case', ['curved', 'hybrid'])
+def test_plain_mitsuba_renders_what_the_loaders_grow_without_a_layer(variant_llvm_ad_rgb,
+                                                                     tmp_path, case, capfd):
+    """A sphere whose coat asks for ``curved`` alone (its curvature written as vectors)
+    or for ``hybrid`` (its density the fakefur_hybrid texture, its strands a
+    linearcurve file and their directions beside the scene, found from there when the
+    scene loads from elsewhere): mi.load_file of what ``fakefur layer`` wrote renders
+    the package loader's image to float32 round-off, keeps the scene's integrator and
+    says nothing of a missing part."""
+    flag = '<boolean name="shell" value="true"/>'
+    text = SPHERE.replace(flag, '')
+    if case == 'hybrid':
+        text = text.replace('<boolean name="curved" value="true"/>',
+                            '<boolean name="hybrid" value="true"/>')
+    src = tmp_path / 'ball.xml'
+    src.write_text(text)
+    out = tmp_path / 'out' / 'written.xml'
+    paths = write_layer_scene(str(src), str(out), {'density': '41700'})
+    assert all(os.path.isfile(p) for p in paths)
+    written = out.read_text()
+    assert 'name="curved"' not in written and 'name="hybrid"' not in written
+    if case == 'hybrid':
+        assert len(paths) == 3  # the scene, the strands' curve file and their directions
+        assert 'fakefur_hybrid' in written and 'fakefur_strand' in written
+    else:
+        assert len(paths) == 1 and 'name="curvature"' in written
+    capfd.readouterr()
+    plain = mi.load_file(str(out))
+    said = ''.join(capfd.readouterr())
+    assert 'asks for' not in said, said
+    assert str(plain.integrator()).startswith('PathIntegrator')
+    ours = fakefur_mi.load_file(str(src), density='41700')
+    if case == 'hybrid':  # the strands are there, as many as the loaders grew
+        count = [len([s for s in sc.shapes() if 'Curve' in s.class_name()])
+                 for sc in (plain, ours)]
+        assert count == [1, 1], count
+    a, b = images(plain, ours, (32, 32), 8)
+    assert a.mean() > 0.01
+    assert np.allclose(a, b, rtol=1e-4, atol=1e-5), np.abs(a - b).max()
+
+
 def test_the_layer_command(tmp_path):
     """One line on success and for a scene without a layer to write; nothing half
     written."""
@@ -87,16 +129,17 @@ def test_the_layer_command(tmp_path):
     r = run(str(tmp_path / 'ball.xml'), '-D', 'density=41700', '-o', str(tmp_path / 'l.xml'),
             '--variant', 'llvm_ad_rgb')
     assert r.returncode == 0, r.stderr
-    assert r.stderr.strip().splitlines()[-1].startswith('fakefur: the fur layer of ')
+    assert r.stderr.strip().splitlines()[-1].startswith('fakefur: what the loaders grow in ')
     assert (tmp_path / 'l.xml').exists()
-    plain = SPHERE.replace('<boolean name="shell" value="true"/>', '')
+    plain = SPHERE.replace('<boolean name="shell" value="true"/>', '').replace(
+        '<boolean name="curved" value="true"/>', '')
     (tmp_path / 'plain.xml').write_text(plain)
     r = run(str(tmp_path / 'plain.xml'), '-D', 'density=1', '-o', str(tmp_path / 'p.xml'),
             '--variant', 'llvm_ad_rgb')
     lines = [l for l in r.stderr.splitlines() if l.startswith('fakefur: error')]
     assert r.returncode == 2 and lines == [
-        f'fakefur: error: "{tmp_path / "plain.xml"}" has no coat with "shell": there is no '
-        'fur layer to write'], r.stderr
+        f'fakefur: error: "{tmp_path / "plain.xml"}" has no coat with "shell", "curved" or '
+        '"hybrid": there is nothing that Mitsuba\'s own loaders leave out'], r.stderr
     assert not (tmp_path / 'p.xml').exists()
     assert not [f for f in os.listdir(tmp_path) if f.startswith('.fakefur-')]
 
@@ -104,3 +147,23 @@ def test_the_layer_command(tmp_path):
 def test_a_missing_scene_is_one_line(variant_llvm_ad_rgb, tmp_path):
     with pytest.raises(SceneError, match='does not exist'):
         write_layer_scene(str(tmp_path / 'nope.xml'), str(tmp_path / 'o.xml'))
+
+
+def test_a_removed_property_leaves_the_indentation_as_it_was():
+    """xmlscene.remove_property (what ``fakefur layer`` drops of a coat): removing the
+    last property gives its closing indentation to the one before; removing one in the
+    middle or the only one leaves no blank line either."""
+    from fakefur_mi import xmlscene
+    import xml.etree.ElementTree as ET
+    text = ('<bsdf type="fakefur">\n    <float name="a" value="1"/>\n'
+            '    <float name="b" value="2"/>\n    <boolean name="c" value="true"/>\n</bsdf>')
+    for name, left in (('c', 'ab'), ('b', 'ac'), ('a', 'bc')):
+        el = ET.fromstring(text)
+        xmlscene.remove_property(el, name)
+        want = '<bsdf type="fakefur">\n' + ''.join(
+            f'    <{"boolean" if n == "c" else "float"} name="{n}" '
+            f'value="{dict(a=1, b=2, c="true")[n]}"/>\n' for n in left) + '</bsdf>'
+        assert ET.tostring(el, encoding='unicode').replace(' />', '/>') == want, name
+    el = ET.fromstring('<bsdf type="fakefur">\n    <float name="a" value="1"/>\n</bsdf>')
+    xmlscene.remove_property(el, 'a')
+    assert ET.tostring(el, encoding='unicode') == '<bsdf type="fakefur">\n</bsdf>'

@@ -243,6 +243,12 @@ class FakeFurHybridTexture(PluginBase):
     def mean(self) -> float:
         return self.m_density
 
+    def as_dict(self) -> dict[str, Any]:
+        """This texture as the dict that loads it (:func:`hybrid_texture`): what
+        ``fakefur layer`` writes for Mitsuba's own loaders."""
+        return hybrid_texture(self.m_cam, self.m_density, self.m_radius, self.m_hpp,
+                              self.m_px, self.m_sil, self.m_margin)
+
     def traverse(self, callback: mi.TraversalCallback) -> None:
         pass
 

@@ -99,7 +99,8 @@ class FakeFurStrandBSDF(PluginBase):
         if 'tangents' not in props:
             raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
                                'hair directions) is required')
-        path = props.get('tangents')
+        # found as Mitsuba finds a plugin's file: beside the scene that names it too
+        path = str(mi.Thread.thread().file_resolver().resolve(props.get('tangents')))
         if not os.path.isfile(path):
             raise FakeFurError(f'fakefur_strand: tangents file "{path}" does not exist')
         t = np.load(path).astype(np.float32)
