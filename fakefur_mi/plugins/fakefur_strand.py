@@ -100,7 +100,7 @@ class FakeFurStrandBSDF(PluginBase):
             raise FakeFurError('fakefur_strand: "tangents" (a .npy file of per-strand '
                                'hair directions) is required')
         # found as Mitsuba finds a plugin's file: beside the scene that names it too
-        path = str(mi.Thread.thread().file_resolver().resolve(props.get('tangents')))
+        path = str(mi.file_resolver().resolve(props.get('tangents')))
         if not os.path.isfile(path):
             raise FakeFurError(f'fakefur_strand: tangents file "{path}" does not exist')
         t = np.load(path).astype(np.float32)
