@@ -31,7 +31,7 @@ from .mesh import mesh_arrays, mesh_attributes, vertex_areas
 from .model.core import LAYER_TZ_MIN
 from .model.curved import hair_curvature
 from .model.layer import layer_top
-from .params import FakeFurError, is_coat, shape_name
+from .params import FakeFurError, shape_name
 
 if TYPE_CHECKING:  # annotations only: mitsuba is imported where it is used
     import mitsuba as mi
@@ -44,12 +44,6 @@ SWAP = {'PathIntegrator': SWAP_TYPES['path'], 'PRBIntegrator': SWAP_TYPES['prb']
 HEIGHT_SPREAD = 1e-3   # relative spread of h that one sphere or cylinder may carry
 ANALYTIC_SAMPLES = 1024
 SPREAD = 'vertex_layer_spread'  # S of fakefur_shell on mesh shells
-
-
-def coated(scene: mi.Scene) -> list[tuple[mi.Shape, mi.BSDF]]:
-    """(shape, coat) for every shape whose fakefur coat asks for the layer."""
-    return [(s, s.bsdf()) for s in scene.shapes()
-            if is_coat(s.bsdf()) and s.bsdf().wants_layer]
 
 
 def own_key(shape: mi.Shape, fallback: str) -> str:

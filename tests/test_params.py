@@ -80,8 +80,17 @@ def test_doc_example_xml_and_dict_agree(variant_llvm_ad_rgb):
         assert np.allclose(np.array(a[k]), np.array(b[k]), atol=1e-6), k
 
 
-PLUGIN_FILES = sorted(f[:-3] for f in os.listdir(os.path.join(ROOT, 'fakefur_mi', 'plugins'))
-                      if f.endswith('.py') and f != '__init__.py')
+def reference_generator():
+    """docs/make_plugin_reference.py as a module (it lists the plugin files, PLUGINS)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        'make_plugin_reference', os.path.join(ROOT, 'docs', 'make_plugin_reference.py'))
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    return gen
+
+
+PLUGIN_FILES = reference_generator().PLUGINS
 
 
 def doc_examples(name):
@@ -152,12 +161,7 @@ def test_plugin_reference_is_generated_from_the_doc_blocks():
     """docs/plugins.md is what docs/make_plugin_reference.py makes from the plugins' doc
     blocks now (so it follows them, and through them params.py), with every parameter
     of params.py in the fakefur section."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location(
-        'make_plugin_reference', os.path.join(ROOT, 'docs', 'make_plugin_reference.py'))
-    gen = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gen)
-    text = gen.page()
+    text = reference_generator().page()
     assert open(os.path.join(ROOT, 'docs', 'plugins.md')).read() == text
     start = text.index('## Fake fur (`fakefur`)')
     section = text[start:text.index('\n## ', start)]

@@ -12,7 +12,6 @@ import subprocess
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGE = os.path.join(ROOT, 'fakefur_mi')
 
 
 def unannotated(source, name='<source>'):
@@ -49,14 +48,12 @@ def test_the_counter_finds_an_unannotated_function():
 
 
 def test_every_function_of_the_package_is_annotated():
+    from test_layout import modules  # every module of the package, by its path
     missing, total = [], 0
-    for top, _, files in os.walk(PACKAGE):
-        for f in sorted(files):
-            if f.endswith('.py'):
-                path = os.path.join(top, f)
-                got, n = unannotated(open(path).read(), os.path.relpath(path, ROOT))
-                missing += got
-                total += n
+    for path in sorted(modules().values()):
+        got, n = unannotated(open(path).read(), os.path.relpath(path, ROOT))
+        missing += got
+        total += n
     print(f'{total - len(missing)} of {total} functions annotated')
     assert total > 500 and missing == []
 
